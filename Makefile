@@ -1,0 +1,33 @@
+# dgmp-book: `make book` builds the executed book, `make test` runs the test suite.
+# Both create .venv from environment.lock when it is missing or older than the lock.
+
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# QUICK=1 runs every notebook with its small-budget parameters (local previews only).
+QUICK ?= 0
+NB_TIMEOUT ?= 1800
+
+.PHONY: book test lock clean bench
+
+$(STAMP): environment.lock pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --require-hashes -r environment.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 > /dev/null
+	@touch $(STAMP)
+
+book: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m dgmp.book --quick $(QUICK) --timeout $(NB_TIMEOUT)
+
+test: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest
+
+lock:
+	$(BIN)/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras \
+	  --no-emit-index-url --no-emit-find-links \
+	  --extra book --extra test --extra dev --output-file environment.lock pyproject.toml
+
+clean:
+	rm -rf _build .pytest_cache

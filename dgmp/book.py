@@ -1,0 +1,194 @@
+"""Build the book: execute every chapter with papermill, then run jupyter-book.
+
+``python -m dgmp.book`` (what ``make book`` calls) does, in order:
+
+1. stage the book sources (``_config.yml``, ``_toc.yml``, ``book/``) into ``_build/src`` with
+   ``data/`` linked beside them, so that executed notebooks and the figures they write never
+   touch the committed tree;
+2. execute each notebook listed in ``_toc.yml`` with papermill (kernel ``python3``, cwd the
+   staged ``notebooks/``, a per-cell timeout), attempting all of them and printing the traceback
+   of every failure;
+3. write ``_build/src/book/status.json`` (execution time per chapter, package versions);
+4. ``jupyter-book build`` with warnings as errors into ``_build/html``;
+5. check that every chapter has its page and that no page shows a Python traceback.
+
+The exit status is 0 only when every step succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+STATUS_PACKAGES = ("numpy", "scipy", "pybullet", "pandas", "matplotlib", "trimesh",
+                   "papermill", "jupyter-book")
+
+
+def toc_files(root: Path = ROOT) -> list[str]:
+    """Return the document paths listed in ``_toc.yml`` (without suffix), in order."""
+    import yaml
+
+    toc = yaml.safe_load((root / "_toc.yml").read_text())
+    files = [toc["root"]]
+
+    def walk(entries):
+        for entry in entries or []:
+            if "file" in entry:
+                files.append(entry["file"])
+            walk(entry.get("sections"))
+
+    for part in toc.get("parts", []):
+        walk(part.get("chapters"))
+    walk(toc.get("chapters"))
+    return files
+
+
+def notebooks(root: Path = ROOT) -> list[str]:
+    """Return the chapter notebooks named in ``_toc.yml``, e.g. ``notebooks/01_robot_and_tasks``."""
+    return [f for f in toc_files(root) if (root / f"{f}.ipynb").exists()]
+
+
+def stage(dest: Path, root: Path = ROOT) -> None:
+    """Copy the book sources into ``dest`` and link ``data/`` there; clean earlier staging."""
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    for name in ("_config.yml", "_toc.yml"):
+        shutil.copy2(root / name, dest / name)
+    shutil.copytree(root / "book", dest / "book")
+    (dest / "notebooks").mkdir()
+    (dest / "book" / "figures").mkdir(exist_ok=True)
+    (dest / "data").symlink_to(root / "data", target_is_directory=True)
+
+
+def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path = ROOT) -> dict:
+    """Execute each notebook into ``dest`` with papermill; return per-notebook results.
+
+    Parameters
+    ----------
+    names : list of str
+        Notebook paths relative to the root, without suffix.
+    dest : Path
+        The staged book folder (see :func:`stage`).
+    quick : bool
+        Pass ``QUICK=True`` to every notebook (small budgets for local previews).
+    timeout : int
+        Per-cell execution timeout in seconds.
+
+    Returns
+    -------
+    dict
+        ``{name: {"seconds": float, "ok": bool, "error": str | None}}``.
+    """
+    import papermill
+
+    results = {}
+    for name in names:
+        src = root / f"{name}.ipynb"
+        out = dest / f"{name}.ipynb"
+        print(f"[book] executing {name} ...", flush=True)
+        start = time.perf_counter()
+        error = None
+        try:
+            papermill.execute_notebook(
+                str(src), str(out), parameters={"QUICK": True} if quick else {},
+                kernel_name="python3", cwd=str(out.parent), execution_timeout=timeout,
+                progress_bar=False, log_output=False,
+            )
+        except Exception as exc:  # papermill raises PapermillExecutionError with the traceback
+            error = f"{type(exc).__name__}: {exc}"
+        seconds = time.perf_counter() - start
+        results[name] = {"seconds": round(seconds, 1), "ok": error is None, "error": error}
+        print(f"[book] {name}: {'ok' if error is None else 'FAILED'} in {seconds:.1f} s", flush=True)
+        if error is not None:
+            print(error, file=sys.stderr, flush=True)
+    return results
+
+
+def write_status(results: dict, dest: Path, quick: bool) -> Path:
+    """Write ``book/status.json`` in ``dest``: execution times and package versions."""
+    versions = {}
+    for pkg in STATUS_PACKAGES:
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    status = {
+        "quick": quick,
+        "python": platform.python_version(),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "packages": versions,
+        "notebooks": results,
+    }
+    path = dest / "book" / "status.json"
+    path.write_text(json.dumps(status, indent=2) + "\n")
+    return path
+
+
+def build_html(dest: Path, root: Path = ROOT) -> int:
+    """Run ``jupyter-book build`` on the staged sources, warnings as errors, into ``root/_build/html``."""
+    jb = Path(sys.executable).with_name("jupyter-book")
+    cmd = [str(jb), "build", str(dest), "--path-output", str(root), "-W", "--keep-going", "-q"]
+    print("[book] " + " ".join(cmd), flush=True)
+    return subprocess.call(cmd)
+
+
+def check_html(html: Path, names: list[str]) -> list[str]:
+    """Return the problems found in the built HTML (missing pages, tracebacks)."""
+    problems = []
+    if not (html / "index.html").exists():
+        problems.append("index.html is missing")
+    for name in names:
+        page = html / f"{name}.html"
+        if not page.exists():
+            problems.append(f"{page.relative_to(html)} is missing")
+        elif "Traceback (most recent call last)" in page.read_text(errors="replace"):
+            problems.append(f"{page.relative_to(html)} shows a Python traceback")
+    return problems
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stage, execute, build and check the book; return the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m dgmp.book", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", type=int, default=0, help="1: run notebooks with QUICK=True")
+    parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout, seconds")
+    parser.add_argument("--only", nargs="*", help="execute only these notebooks (paths without suffix)")
+    args = parser.parse_args(argv)
+
+    out = ROOT / "_build"
+    dest = out / "src"
+    stage(dest)
+    names = notebooks()
+    todo = names if not args.only else [n for n in names if n in args.only]
+    results = execute(todo, dest, bool(args.quick), args.timeout)
+    write_status(results, dest, bool(args.quick))
+    failed = [n for n, r in results.items() if not r["ok"]]
+    if failed:
+        print(f"[book] {len(failed)} notebook(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    if args.only:
+        return 0
+    if build_html(dest) != 0:
+        print("[book] jupyter-book build failed (warnings count as errors)", file=sys.stderr)
+        return 1
+    problems = check_html(out / "html", toc_files())
+    for p in problems:
+        print(f"[book] {p}", file=sys.stderr)
+    if problems:
+        return 1
+    total = sum(r["seconds"] for r in results.values())
+    print(f"[book] built {out / 'html' / 'index.html'} ({len(names)} notebooks, {total:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
