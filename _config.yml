@@ -15,6 +15,8 @@ sphinx:
   config:
     bibtex_reference_style: author_year
     html_show_copyright: false
+    html_static_path: ["_mathjax"]
+    mathjax_path: mathjax/tex-chtml.js
     suppress_warnings: ["mystnb.unknown_mime_type"]
     mathjax3_config:
       tex:

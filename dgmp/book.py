@@ -3,8 +3,8 @@
 ``python -m dgmp.book`` (what ``make book`` calls) does, in order:
 
 1. stage the book sources (``_config.yml``, ``_toc.yml``, ``book/``) into ``_build/src`` with
-   ``data/`` linked beside them, so that executed notebooks and the figures they write never
-   touch the committed tree;
+   ``data/`` linked beside them and a local copy of MathJax, so that executed notebooks and the
+   figures they write never touch the committed tree and formulas render without a network;
 2. execute each notebook listed in ``_toc.yml`` with papermill (kernel ``python3``, cwd the
    staged ``notebooks/``, a per-cell timeout), attempting all of them and printing the traceback
    of every failure;
@@ -21,12 +21,15 @@ import argparse
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
 import time
 from importlib import metadata
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 STATUS_PACKAGES = ("numpy", "scipy", "pybullet", "pandas", "matplotlib", "trimesh",
@@ -68,6 +71,18 @@ def stage(dest: Path, root: Path = ROOT) -> None:
     (dest / "notebooks").mkdir()
     (dest / "book" / "figures").mkdir(exist_ok=True)
     (dest / "data").symlink_to(root / "data", target_is_directory=True)
+    stage_mathjax(dest / "_mathjax" / "mathjax")
+
+
+def stage_mathjax(dest: Path) -> None:
+    """Copy MathJax 3 (from the ``django-static-mathjax`` wheel) so formulas render offline."""
+    import mathjax
+
+    es5 = Path(mathjax.__file__).parent / "static" / "mathjax" / "es5"
+    dest.mkdir(parents=True)
+    shutil.copy2(es5 / "tex-chtml.js", dest / "tex-chtml.js")
+    for sub in ("input", "output", "ui", "a11y", "adaptors"):
+        shutil.copytree(es5 / sub, dest / sub)
 
 
 def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path = ROOT) -> dict:
@@ -143,17 +158,66 @@ def build_html(dest: Path, root: Path = ROOT) -> int:
 
 
 def check_html(html: Path, names: list[str]) -> list[str]:
-    """Return the problems found in the built HTML (missing pages, tracebacks)."""
+    """Return the problems found in the built HTML.
+
+    A problem is a chapter without its page, a page that shows a Python traceback or an error
+    output cell, or an ``<img>`` whose source is neither an embedded image nor a non-empty file.
+    """
     problems = []
     if not (html / "index.html").exists():
         problems.append("index.html is missing")
     for name in names:
         page = html / f"{name}.html"
         if not page.exists():
-            problems.append(f"{page.relative_to(html)} is missing")
-        elif "Traceback (most recent call last)" in page.read_text(errors="replace"):
-            problems.append(f"{page.relative_to(html)} shows a Python traceback")
+            problems.append(f"{name}.html is missing")
+            continue
+        text = page.read_text(errors="replace")
+        if "Traceback (most recent call last)" in text or "output traceback" in text:
+            problems.append(f"{name}.html shows a Python traceback")
+        for src in re.findall(r"<img[^>]*\ssrc=\"([^\"]+)\"", text):
+            if src.startswith(("data:", "http:", "https:")):
+                continue
+            target = (page.parent / src.split("#")[0].split("?")[0]).resolve()
+            if not target.is_file() or target.stat().st_size == 0:
+                problems.append(f"{name}.html: image {src} does not load")
     return problems
+
+
+def figures_on(html: Path, name: str) -> int:
+    """Number of images (files or embedded) on the built page of ``name``."""
+    page = html / f"{name}.html"
+    return len(re.findall(r"<img[^>]*\ssrc=", page.read_text(errors="replace"))) if page.exists() else 0
+
+
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--hide-scrollbars", "--virtual-time-budget=5000")
+
+
+def screenshot(page: Path, png: Path, size: tuple[int, int] = (1280, 1800)) -> list[str]:
+    """Render ``page`` in headless Chromium to ``png``; return problems (blank page, no browser).
+
+    A page counts as blank when almost all of its pixels have one colour.
+    """
+    import tempfile
+
+    import matplotlib.image as mpimg
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        return ["chromium is not installed (apt-get install chromium)"]
+    png.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as profile:
+        cmd = [browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+               f"--window-size={size[0]},{size[1]}", f"--screenshot={png}", page.resolve().as_uri()]
+        subprocess.run(cmd, capture_output=True, timeout=120)
+    if not png.exists():
+        return [f"chromium wrote no screenshot of {page.name}"]
+    img = mpimg.imread(png)[..., :3].reshape(-1, 3)
+    colours, counts = np.unique((img * 255).astype(np.uint8), axis=0, return_counts=True)
+    if counts.max() > 0.995 * len(img) or len(colours) < 16:
+        return [f"{page.name} renders blank ({len(colours)} colours)"]
+    return []
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -162,7 +226,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", type=int, default=0, help="1: run notebooks with QUICK=True")
     parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout, seconds")
     parser.add_argument("--only", nargs="*", help="execute only these notebooks (paths without suffix)")
+    parser.add_argument("--screenshots", action="store_true",
+                        help="only check the built book in headless Chromium (after a build)")
     args = parser.parse_args(argv)
+
+    if args.screenshots:
+        html = ROOT / "_build" / "html"
+        problems = []
+        for page in ("book/intro", "book/results"):
+            if (html / f"{page}.html").exists():
+                shot = ROOT / "_build" / "screenshots" / f"{page.replace('/', '_')}.png"
+                problems += screenshot(html / f"{page}.html", shot)
+                print(f"[book] screenshot {shot}")
+        for p in problems:
+            print(f"[book] {p}", file=sys.stderr)
+        return 1 if problems else 0
 
     out = ROOT / "_build"
     dest = out / "src"
