@@ -1,0 +1,319 @@
+"""Baselines for MC-RRM over the same :class:`~dgmp.mcrrm.PlanningProblem` (Sec. 4, Fig. 5).
+
+* :func:`plan_mean` executes the guiding path as it is (pure learning from demonstration);
+  it never checks collisions (the evaluation does).
+* :func:`plan_rrt` is RRT-Connect (Kuffner and LaValle 2000) from start to goal with uniform
+  samples over the joint limits and no task cost, the paper's pure feasibility planner. Its
+  path is time-parameterised afterwards: after removing the interior nodes of straight runs
+  (a lossless simplification: the geometric path is unchanged), node i gets the slot
+  round((T - 1) s_i / S) with s_i its arc length along the path and S the total, and every
+  edge is interpolated at its slots as for MC-RRM (``mcrrm.expand_path``).
+* :func:`plan_prm` is a PRM with uniform samples over the joint limits, the start and goal as
+  nodes, the same RRG/PRM* connection rule, time alignment k(x), directed edge cost and
+  anytime Dijkstra as MC-RRM (``mcrrm.Roadmap`` and ``mcrrm.run_anytime``), for Figure 5.
+  Samples in collision are discarded but count toward the budget.
+
+Every plan's ``cost`` is Σ_{k>=1} H(q_k, t_k) over its executed configurations
+(``mcrrm.trajectory_cost``), so the four methods are compared on one scale.
+
+References
+----------
+Kuffner, J. J. and LaValle, S. M. (2000). RRT-Connect: An efficient approach to single-query
+path planning. ICRA.
+Karaman, S. and Frazzoli, E. (2011). Sampling-based algorithms for optimal motion planning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from time import perf_counter
+
+import numpy as np
+
+from dgmp.mcrrm import (NeighbourIndex, Plan, PlanningProblem, Roadmap, SampleStream,
+                        _check_common_options, _edge_free, _Grow, _in_collision,
+                        check_endpoints, default_d_max, expand_path, run_anytime, time_index,
+                        trajectory_cost)
+
+
+def plan_mean(problem: PlanningProblem) -> Plan:
+    """The mean baseline: the guiding path itself, one configuration per slot.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+
+    Returns
+    -------
+    Plan
+        ``q = guide``, ``t = 0..T-1``, ``cost = Σ_{t>=1} H(guide[t], t)``, status "solved"
+        whether or not it collides.
+    """
+    clock = perf_counter()
+    T = problem.T
+    q = problem.guide.copy()
+    t = np.arange(T)
+    cost = trajectory_cost(problem, q, t)
+    return Plan(q=q, t=t, cost=cost, status="solved",
+                history=[(0, cost, perf_counter() - clock)], samples=0,
+                seconds=perf_counter() - clock, method="mean", nodes=q.copy(),
+                edges=np.stack([t[:-1], t[1:]], axis=1), component=np.full(T, -1),
+                sample_points=np.zeros((0, problem.dim)), path_nodes=t.copy(),
+                node_times=t.copy())
+
+
+# --------------------------------------------------------------------------------------------
+# RRT-Connect
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RRTOptions:
+    """Options of :func:`plan_rrt`.
+
+    Parameters
+    ----------
+    d_max : float, optional
+        Extension step, joint units; default 5% of the joint-box diagonal (as MC-RRM).
+    max_samples : int
+        Budget of uniform samples.
+    max_seconds : float, optional
+        Wall-clock cap.
+    """
+
+    d_max: float | None = None
+    max_samples: int = 100_000
+    max_seconds: float | None = None
+
+    def __post_init__(self):
+        if self.d_max is not None and not self.d_max > 0:
+            raise ValueError(f"d_max: must be > 0, got {self.d_max}")
+        if int(self.max_samples) != self.max_samples or self.max_samples < 0:
+            raise ValueError(f"max_samples: must be an integer >= 0, got {self.max_samples}")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise ValueError(f"max_seconds: must be > 0, got {self.max_seconds}")
+
+
+class _Tree:
+    """An RRT tree: nodes, parent links and a nearest-neighbour index."""
+
+    def __init__(self, root: np.ndarray):
+        self.X = _Grow((root.size,), float)
+        self.parent = _Grow((), np.int64)
+        self.index = NeighbourIndex(root.size)
+        self.add(root[None, :], -1)
+
+    def add(self, X: np.ndarray, first_parent: int) -> np.ndarray:
+        """Append a chain of nodes X (k, D), X[0] hanging from ``first_parent``."""
+        ids = self.X.append(X)
+        self.parent.append(np.concatenate([[first_parent], ids[:-1]]))
+        self.index.add(X, ids)
+        return ids
+
+    def branch(self, i: int) -> np.ndarray:
+        """Node ids from the root to node i."""
+        par = self.parent.view()
+        out = [i]
+        while par[out[-1]] >= 0:
+            out.append(par[out[-1]])
+        return np.array(out[::-1], dtype=np.int64)
+
+
+def _steer(problem, tree: _Tree, target: np.ndarray, d_max: float, connect: bool):
+    """Extend (one step) or connect (steps until blocked) ``tree`` toward ``target``.
+
+    All steps of a connect are checked in one ``edge_free`` call. Returns (new node id or -1,
+    reached target).
+    """
+    _, j = tree.index.nearest(target[None, :])
+    j = int(j[0])
+    x = tree.X.view()[j]
+    dist = float(np.linalg.norm(target - x))
+    if dist <= 1e-12 * d_max:
+        return j, True
+    m = int(np.ceil(dist / d_max)) if connect else 1
+    frac = np.minimum(np.arange(1, m + 1) * d_max / dist, 1.0)
+    P = x + frac[:, None] * (target - x)
+    ok = _edge_free(problem, np.vstack([x[None, :], P[:-1]]), P)
+    n_ok = m if ok.all() else int(np.argmin(ok))
+    if n_ok == 0:
+        return -1, False
+    ids = tree.add(P[:n_ok], j)
+    return int(ids[-1]), bool(frac[n_ok - 1] >= 1.0)
+
+
+def _drop_collinear(X: np.ndarray) -> np.ndarray:
+    """Indices of the path nodes to keep once interior nodes of straight runs are removed."""
+    if len(X) <= 2:
+        return np.arange(len(X))
+    d = np.diff(X, axis=0)
+    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    straight = np.linalg.norm(u[1:] - u[:-1], axis=1) < 1e-9
+    return np.flatnonzero(np.concatenate([[True], ~straight, [True]]))
+
+
+def arc_length_times(X: np.ndarray, T: int) -> np.ndarray:
+    """Slots proportional to C-space arc length: round((T - 1) s_i / S), shape (m,), int.
+
+    Parameters
+    ----------
+    X : ndarray, shape (m, D)
+        Path nodes.
+    T : int
+        Number of slots.
+    """
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))])
+    frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, len(X))
+    return np.rint((T - 1) * frac).astype(np.int64)
+
+
+def plan_rrt(problem: PlanningProblem, options: RRTOptions = RRTOptions(),
+             rng: np.random.Generator | int | None = None) -> Plan:
+    """RRT-Connect from ``guide[0]`` to ``guide[-1]``, no task cost, then time-parameterised.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    options : RRTOptions
+    rng : numpy.random.Generator or int or None
+
+    Returns
+    -------
+    Plan
+        method "rrt"; the cost is the learned cost of the executed trajectory (for comparison
+        only, RRT ignores it); "no_solution" when the budget runs out.
+
+    Raises
+    ------
+    ValueError
+        When the start or the goal is in collision.
+    """
+    clock = perf_counter()
+    rng = np.random.default_rng(rng)
+    check_endpoints(problem)
+    o = options
+    d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
+    trees = [_Tree(problem.guide[0]), _Tree(problem.guide[-1])]
+    a = 0  # the tree that extends this round
+    samples = 0
+    path = None
+    while samples < o.max_samples:
+        if o.max_seconds is not None and perf_counter() - clock >= o.max_seconds:
+            break
+        q = rng.uniform(problem.lower, problem.upper)
+        samples += 1
+        new, _ = _steer(problem, trees[a], q, d_max, connect=False)
+        if new >= 0:
+            other, reached = _steer(problem, trees[1 - a], trees[a].X.view()[new], d_max,
+                                    connect=True)
+            if reached:
+                ends = {a: new, 1 - a: other}
+                start_ids, goal_ids = trees[0].branch(ends[0]), trees[1].branch(ends[1])
+                path = np.vstack([trees[0].X.view()[start_ids],
+                                  trees[1].X.view()[goal_ids[::-1]][1:]])
+                break
+        a = 1 - a
+    n0 = trees[0].X.n
+    nodes = np.vstack([trees[0].X.view(), trees[1].X.view()])
+    par1 = trees[1].parent.view()
+    par = np.concatenate([trees[0].parent.view(), np.where(par1 >= 0, par1 + n0, -1)])
+    child = np.flatnonzero(par >= 0)
+    edges = np.stack([par[child], child], axis=1)
+    common = dict(samples=samples, method="rrt", nodes=nodes, edges=edges,
+                  component=np.full(len(nodes), -1), sample_points=np.zeros((0, problem.dim)))
+    if path is None:
+        return Plan(q=np.zeros((0, problem.dim)), t=np.zeros(0, dtype=np.int64), cost=np.inf,
+                    status="no_solution", history=[], seconds=perf_counter() - clock, **common)
+    path = path[_drop_collinear(path)]
+    q, t = expand_path(path, arc_length_times(path, problem.T))
+    cost = trajectory_cost(problem, q, t)
+    seconds = perf_counter() - clock
+    return Plan(q=q, t=t, cost=cost, status="solved", history=[(samples, cost, seconds)],
+                seconds=seconds, **common)
+
+
+# --------------------------------------------------------------------------------------------
+# PRM
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PRMOptions:
+    """Options of :func:`plan_prm` (the roadmap rules are MC-RRM's, see ``dgmp.mcrrm``).
+
+    Parameters
+    ----------
+    d_max : float, optional
+        Cap on the connection radius; default 5% of the joint-box diagonal (as MC-RRM).
+    radius, gamma_factor, k_factor
+        Connection rule: r_n = min(γ (log n / n)^(1/D), d_max) or a fixed ``radius``, at most
+        k_n = ceil(k_factor e (1 + 1/D) log n) neighbours (None: no cap).
+    max_samples : int
+        Budget of uniform samples (colliding ones included).
+    max_seconds : float, optional
+    dijkstra_every : int
+        Dijkstra schedule, as for MC-RRM (``mcrrm.dijkstra_schedule``).
+    converge_window, converge_rtol : int or None, float
+        Early stop, as for MC-RRM.
+    batch_max : int
+        Samples per iteration (the PRM's samples are independent, so batches change nothing
+        but speed).
+    snapshots : tuple of int
+        Sample counts at which to store a roadmap snapshot.
+    """
+
+    d_max: float | None = None
+    radius: float | None = None
+    gamma_factor: float = 1.0
+    k_factor: float | None = 1.0
+    max_samples: int = 100_000
+    max_seconds: float | None = None
+    dijkstra_every: int = 100
+    converge_window: int | None = None
+    converge_rtol: float = 1e-3
+    batch_max: int = 64
+    snapshots: tuple = ()
+
+    def __post_init__(self):
+        _check_common_options(self)
+
+
+def plan_prm(problem: PlanningProblem, options: PRMOptions = PRMOptions(),
+             rng: np.random.Generator | int | None = None) -> Plan:
+    """PRM with uniform samples, MC-RRM's time alignment and edge cost, anytime Dijkstra.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    options : PRMOptions
+    rng : numpy.random.Generator or int or None
+
+    Returns
+    -------
+    Plan
+        method "prm"; "no_solution" when the budget runs out without a path.
+
+    Raises
+    ------
+    ValueError
+        When the start or the goal is in collision.
+    """
+    clock = perf_counter()
+    rng = np.random.default_rng(rng)
+    check_endpoints(problem)
+    o = options
+    d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
+    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor)
+    ids = rm.add_nodes(problem.guide[[0, -1]], np.array([0, problem.T - 1]), -1)
+    rm.connect(ids)
+
+    stream = SampleStream(lambda n: rng.uniform(problem.lower, problem.upper,
+                                                size=(n, problem.dim)))
+
+    def grow(B: int) -> np.ndarray:
+        S = stream.take(B)  # uniform over the joint limits
+        X = S[~_in_collision(problem, S)]  # colliding samples are dropped
+        new = rm.add_nodes(X, time_index(problem, X), -1)
+        rm.connect(new)
+        return S
+
+    return run_anytime(problem, rm, grow, int(ids[0]), int(ids[1]), o,
+                       lambda samples: o.batch_max, "prm", clock)

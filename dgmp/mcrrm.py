@@ -1,0 +1,1135 @@
+"""MC-RRM: the multi-component rapidly-exploring roadmap (Sec. 3.2.1 and 3.2.2).
+
+The planner works on an abstract :class:`PlanningProblem` (joint limits, a guiding path with
+joint-space covariances, a time-dependent cost H(θ, t) and two collision callables), so that
+the same code plans for the 6-DOF robot and for the 2-D problem of Figure 4 (``dgmp.planar``).
+
+Algorithm (Sec. 3.2.1)
+----------------------
+1. The collision-free guide points become nodes of the global graph; adjacent ones are joined
+   when the straight edge between them is free. The connected pieces are the components C_i;
+   each keeps only a node set, edges live in the global graph (:func:`guide_components`).
+2. Each iteration draws a sample from the Gaussian mixture formed by the guide points and their
+   covariances; every component extends its nearest node toward the sample by at most d_max;
+   the new node joins that component and the global graph and is connected (RRG-style) to the
+   nearby nodes of any component when those edges are free.
+3. Dijkstra's algorithm from the start guide point to the goal guide point runs periodically;
+   the planner is anytime and keeps the best path and a history of (samples, cost, seconds).
+
+The edge cost (Sec. 3.2.2) is H_e(x1, x2) = Σ_{t=t1+1..t2} H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t)
+with t1 = k(x1), t2 = k(x2) and k(x) the time index of the nearest guide point
+(:func:`edge_cost`, :func:`time_index`).
+
+Choices the paper leaves open (and what this module does)
+----------------------------------------------------------
+* **Interpolation formula.** The paper prints ``(x2 - x1) t / (t2 - t1) + x1``; with t running
+  from t1 + 1 to t2 that leaves the segment unless t1 = 0, so we use ``(t - t1)``, which is what
+  "constant speed along the edge" means.
+* **Edges backward or level in time** (t2 <= t1) are undefined in the paper. The global graph
+  is *directed forward in time*: a free pair (a, b) gives the edge a -> b when k(a) < k(b),
+  b -> a when k(b) < k(a), and both when k(a) == k(b). An edge with t1 == t2 costs one term,
+  H(x2, t1) (the degenerate case of the sum, whose last term is always at x2), so every edge
+  costs at least one strictly positive term and no motion is free.
+* **What a plan's cost means.** Executing a node path interpolates every edge at its time slots
+  (:func:`expand_path`); with the rule above the path cost equals exactly
+  Σ_{k>=1} H(q_k, t_k) over the executed configurations (the start term H(q_0, 0) is the same
+  for every method and is left out). :func:`trajectory_cost` computes that sum for any
+  trajectory, so MC-RRM, PRM, RRT and the mean baseline are compared on one scale.
+* **Time of a guide node** is its own slot t (not k(guide[t])), which only differs when guide
+  points repeat (a robot at rest); k(x) for new nodes is the nearest guide point (the paper's
+  choice; loops in the guiding path are the known weakness the paper mentions).
+* **Sampling** (Sec. 3.2.1, "mixture of Gaussians"): a slot t uniform in 0..T-1, then
+  N(guide[t], cov_scale * guide_cov[t]). Samples outside the joint limits are *rejected*
+  (the mixture truncated to the limits); after 20 rounds of rejection the rest are clipped.
+  Samples are not collision-checked: as in RRT only the extension edge must be free.
+* **Extension**: one RRT "extend" step of at most d_max from the component's nearest node;
+  a new node whose edge is not free is dropped; a zero-length step is skipped. The paper gives
+  no d_max; the default is 5% of the diagonal of the joint-limit box (0.071 on the unit
+  square), set it in joint units for the robot.
+* **Connection radius** (RRG, Karaman & Frazzoli 2011): each new node is joined to the nodes
+  within r_n = min(γ (log n / n)^(1/D), d_max), γ = gamma_factor · 2 (1 + 1/D)^(1/D)
+  (vol(joint box) / ζ_D)^(1/D), keeping at most the k_n = ceil(k_factor · e (1 + 1/D) log n)
+  nearest of them (the k-nearest RRG bound, as OMPL's RRG/PRM* do). The cap matters because
+  the mixture samples far more densely than the uniform measure the γ bound assumes: without
+  it the number of edges per node would grow with n. ``radius=`` fixes the radius instead;
+  ``k_factor=None`` removes the cap. The edge to the node it was extended from is always kept.
+* **Batches.** For speed an iteration processes B samples at once with B = clip(samples // 32,
+  1, batch_max): nearest-node queries see the roadmap as it was at the start of the batch,
+  radius connections also see the earlier new nodes of the same batch (so the components
+  still meet within a batch). The first 32 samples are strictly sequential, and
+  ``batch_max=1`` gives the sequential algorithm throughout. All candidate edges of one batch
+  go to ``edge_free`` in one call, and all their costs to ``cost`` in one call.
+* **Dijkstra schedule** (:func:`dijkstra_schedule`): every ``dijkstra_every`` samples up to
+  10 · dijkstra_every, then ten times per decade at the R10 preferred numbers (1, 1.25, 1.6, 2,
+  2.5, 3.15, 4, 5, 6.3, 8 × 10^k), so the cost is known exactly at 1k, 10k and 100k samples
+  (Figure 5's log axis), and at the end. Batches never straddle a checkpoint. Each run is
+  pruned at the best cost so far (``limit=``), which cannot discard an improving path.
+  Snapshots are taken at the first batch boundary at or after the requested count.
+* **Reproducibility across budgets**: samples come from fixed chunks of 1024 draws, batch
+  boundaries depend only on the sample count and the checkpoints, and a new node's r_n and
+  k_n use the node count when it is added, so a run that differs only by a larger budget
+  rebuilds the smaller run's roadmap and adds to it: its cost is never worse (tested).
+* **Stopping**: the sample budget (default 100,000, the paper's), optionally seconds, and
+  optionally convergence: stop when the best cost fell by at most ``converge_rtol`` (relative)
+  over the last ``converge_window`` samples. When the guiding path is free (one component
+  holds start and goal) the Dijkstra at sample 0 returns it and the planner returns at once.
+* **Collision contract**: ``in_collision(Q)[i]`` is True when configuration Q[i] collides;
+  ``edge_free(A, B)[i]`` is True when the closed segment from A[i] to B[i] (endpoints
+  included) is free. The planner calls nothing but the problem's callables.
+* **Nearest-neighbour structure**: a Bentley–Saxe forest of ``scipy.spatial.cKDTree`` (trees of
+  doubling size, rebuilt by merging) plus a brute-force buffer of the latest nodes, one for the
+  global graph and one per component.
+
+References
+----------
+Ye, G. and Alterovitz, R. Demonstration-Guided Motion Planning, Sec. 3.2.
+Karaman, S. and Frazzoli, E. (2011). Sampling-based algorithms for optimal motion planning.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from time import perf_counter
+from typing import Callable
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+CostFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+CollisionFn = Callable[[np.ndarray], np.ndarray]
+EdgeFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+# --------------------------------------------------------------------------------------------
+# The problem
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class PlanningProblem:
+    """A time-dependent cost-map planning problem with a guiding path (the input of Sec. 3.2.1).
+
+    Parameters
+    ----------
+    lower, upper : ndarray, shape (D,)
+        Joint limits (radians for the robot; any unit for a toy problem), lower < upper.
+    guide : ndarray, shape (T, D)
+        The guiding path, one guide point per aligned time slot, T >= 2, within the limits.
+        The start is ``guide[0]`` and the goal ``guide[-1]``.
+    guide_cov : ndarray, shape (T, D, D)
+        Symmetric positive semi-definite joint-space covariance at each slot (GMM sampling).
+    cost : callable
+        ``cost(Q, t) -> h``: Q (N, D), t (N,) int slot indices, h (N,) float, strictly positive.
+        The cost metric H(θ, t) of Sec. 3.1.2.
+    in_collision : callable
+        ``in_collision(Q) -> (N,) bool``, True where a configuration collides.
+    edge_free : callable
+        ``edge_free(A, B) -> (M,) bool`` for A, B (M, D): True where the closed straight segment
+        from A[i] to B[i] (endpoints included) is collision-free.
+
+    Raises
+    ------
+    ValueError
+        Naming the field whose shape or value is wrong (empty guide, mismatched shapes, limits
+        not increasing, a covariance that is not symmetric PSD, a guide point outside the limits).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    guide: np.ndarray
+    guide_cov: np.ndarray
+    cost: CostFn
+    in_collision: CollisionFn
+    edge_free: EdgeFn
+    guide_tree: cKDTree = field(init=False, repr=False)
+    cov_sqrt: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        lower = np.array(self.lower, dtype=float)
+        upper = np.array(self.upper, dtype=float)
+        guide = np.array(self.guide, dtype=float)
+        cov = np.array(self.guide_cov, dtype=float)
+        if lower.ndim != 1 or lower.size == 0:
+            raise ValueError(f"lower: expected shape (D,), got {lower.shape}")
+        D = lower.size
+        if upper.shape != (D,):
+            raise ValueError(f"upper: expected shape ({D},) like lower, got {upper.shape}")
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+            raise ValueError("lower/upper: joint limits must be finite")
+        if np.any(upper <= lower):
+            raise ValueError(f"upper: must exceed lower in every joint, got lower={lower}, "
+                             f"upper={upper}")
+        if guide.size == 0:
+            raise ValueError("guide: the guiding path is empty")
+        if guide.ndim != 2 or guide.shape[1] != D:
+            raise ValueError(f"guide: expected shape (T, {D}), got {guide.shape}")
+        T = guide.shape[0]
+        if T < 2:
+            raise ValueError(f"guide: needs at least 2 points (start and goal), got {T}")
+        if not np.all(np.isfinite(guide)):
+            raise ValueError("guide: contains non-finite values")
+        tol = 1e-9 * (upper - lower)
+        bad = np.flatnonzero(np.any((guide < lower - tol) | (guide > upper + tol), axis=1))
+        if bad.size:
+            raise ValueError(f"guide: point {bad[0]} {guide[bad[0]]} is outside the joint limits")
+        if cov.shape != (T, D, D):
+            raise ValueError(f"guide_cov: expected shape ({T}, {D}, {D}), got {cov.shape}")
+        if not np.all(np.isfinite(cov)):
+            raise ValueError("guide_cov: contains non-finite values")
+        scale = np.maximum(np.abs(cov).max(axis=(1, 2)), 1e-300)
+        asym = np.abs(cov - cov.transpose(0, 2, 1)).max(axis=(1, 2)) / scale
+        if np.any(asym > 1e-8):
+            raise ValueError(f"guide_cov: slot {int(np.argmax(asym))} is not symmetric")
+        w, V = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))
+        neg = w.min(axis=1) < -1e-9 * scale
+        if np.any(neg):
+            raise ValueError(f"guide_cov: slot {int(np.flatnonzero(neg)[0])} is not positive "
+                             "semi-definite")
+        for name in ("cost", "in_collision", "edge_free"):
+            if not callable(getattr(self, name)):
+                raise ValueError(f"{name}: must be callable")
+        for name, value in (("lower", lower), ("upper", upper), ("guide", guide),
+                            ("guide_cov", cov)):
+            value.flags.writeable = False
+            object.__setattr__(self, name, value)
+        sqrt = V * np.sqrt(np.clip(w, 0.0, None))[:, None, :]  # Σ_t = S_t S_tᵀ
+        sqrt.flags.writeable = False
+        object.__setattr__(self, "cov_sqrt", sqrt)
+        object.__setattr__(self, "guide_tree", cKDTree(guide))
+
+    @property
+    def dim(self) -> int:
+        """Number of joints D."""
+        return self.lower.size
+
+    @property
+    def T(self) -> int:
+        """Number of aligned time slots (guide points)."""
+        return self.guide.shape[0]
+
+
+def _cost(problem: PlanningProblem, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Call ``problem.cost`` and check its output is (N,) finite and strictly positive."""
+    if len(Q) == 0:
+        return np.zeros(0)
+    h = np.asarray(problem.cost(Q, t), dtype=float)
+    if h.shape != (len(Q),):
+        raise ValueError(f"cost: expected output shape ({len(Q)},), got {h.shape}")
+    if not np.all(h > 0) or not np.all(np.isfinite(h)):
+        raise ValueError("cost: H(θ, t) must be finite and strictly positive "
+                         f"(min {np.nanmin(h)!r})")
+    return h
+
+
+def _in_collision(problem: PlanningProblem, Q: np.ndarray) -> np.ndarray:
+    """Call ``problem.in_collision`` and check its output shape."""
+    if len(Q) == 0:
+        return np.zeros(0, dtype=bool)
+    c = np.asarray(problem.in_collision(Q), dtype=bool)
+    if c.shape != (len(Q),):
+        raise ValueError(f"in_collision: expected output shape ({len(Q)},), got {c.shape}")
+    return c
+
+
+def _edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Call ``problem.edge_free`` and check its output shape."""
+    if len(A) == 0:
+        return np.zeros(0, dtype=bool)
+    f = np.asarray(problem.edge_free(A, B), dtype=bool)
+    if f.shape != (len(A),):
+        raise ValueError(f"edge_free: expected output shape ({len(A)},), got {f.shape}")
+    return f
+
+
+def check_endpoints(problem: PlanningProblem) -> None:
+    """Raise ``ValueError`` if the start ``guide[0]`` or the goal ``guide[-1]`` collides."""
+    hit = _in_collision(problem, problem.guide[[0, -1]])
+    if hit[0]:
+        raise ValueError(f"start: guide[0] = {problem.guide[0]} is in collision")
+    if hit[1]:
+        raise ValueError(f"goal: guide[-1] = {problem.guide[-1]} is in collision")
+
+
+# --------------------------------------------------------------------------------------------
+# Time alignment, edge cost, trajectories
+# --------------------------------------------------------------------------------------------
+
+def time_index(problem: PlanningProblem, X: np.ndarray) -> np.ndarray:
+    """Time alignment k(x): the slot of the nearest guide point (Sec. 3.2.2).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    X : ndarray, shape (N, D)
+        Configurations.
+
+    Returns
+    -------
+    ndarray, shape (N,), int
+        Slot indices in 0..T-1.
+    """
+    X = np.asarray(X, dtype=float).reshape(-1, problem.dim)
+    if len(X) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, idx = problem.guide_tree.query(X)  # k(x): nearest guide point
+    return np.asarray(idx, dtype=np.int64)
+
+
+def _edge_terms(X1, X2, t1, t2):
+    """Flattened interpolation points of many edges, for edge costs and for execution.
+
+    Returns the points P (L, D), their slots tt (L,), and the offset of each edge's first term
+    (M,). An edge with t2 > t1 has t2 - t1 terms at t = t1+1..t2, an edge with t2 == t1 one term
+    at x2 (slot t1).
+    """
+    dt = t2 - t1
+    n_terms = np.maximum(dt, 1)
+    offsets = np.zeros(len(dt), dtype=np.int64)
+    np.cumsum(n_terms[:-1], out=offsets[1:])
+    e = np.repeat(np.arange(len(dt)), n_terms)
+    j = np.arange(e.size) - offsets[e] + 1  # 1 .. n_terms within each edge
+    forward = dt[e] > 0
+    tt = t1[e] + np.where(forward, j, 0)
+    frac = np.where(forward, j / np.maximum(dt[e], 1), 1.0)  # (t - t1) / (t2 - t1)
+    P = X1[e] + frac[:, None] * (X2[e] - X1[e])
+    return P, tt, offsets
+
+
+def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
+              t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    """Edge cost H_e of many directed edges at once (Sec. 3.2.2).
+
+    H_e(x1, x2) = Σ_{t=t1+1}^{t2} H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t), and H(x2, t1) when
+    t2 == t1 (the module's rule for level edges).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    X1, X2 : ndarray, shape (M, D)
+        Edge sources and targets.
+    t1, t2 : ndarray, shape (M,), int
+        Their time slots, t2 >= t1 (usually ``time_index`` of X1 and X2).
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        Strictly positive edge costs.
+    """
+    X1 = np.asarray(X1, dtype=float).reshape(-1, problem.dim)
+    X2 = np.asarray(X2, dtype=float).reshape(-1, problem.dim)
+    t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
+    t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
+    if not (len(X1) == len(X2) == len(t1) == len(t2)):
+        raise ValueError(f"edge_cost: X1, X2, t1, t2 have different lengths "
+                         f"{len(X1)}, {len(X2)}, {len(t1)}, {len(t2)}")
+    if np.any(t2 < t1):
+        raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
+    if len(X1) == 0:
+        return np.zeros(0)
+    P, tt, offsets = _edge_terms(X1, X2, t1, t2)
+    return np.add.reduceat(_cost(problem, P, tt), offsets)  # Σ over the edge's time slots
+
+
+def expand_path(Xn: np.ndarray, tn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Executed trajectory of a node path: every edge interpolated at its time slots.
+
+    Parameters
+    ----------
+    Xn : ndarray, shape (m, D)
+        Path nodes from start to goal.
+    tn : ndarray, shape (m,), int
+        Their slots, non-decreasing.
+
+    Returns
+    -------
+    q : ndarray, shape (K, D)
+        ``Xn[0]`` followed by the configurations at t = t1+1..t2 of every edge (one, at x2, for
+        a level edge). A path that follows the guide gives K = T.
+    t : ndarray, shape (K,), int
+        The slot of each configuration, non-decreasing.
+    """
+    Xn = np.asarray(Xn, dtype=float)
+    tn = np.asarray(tn, dtype=np.int64)
+    if len(Xn) == 1:
+        return Xn.copy(), tn.copy()
+    P, tt, _ = _edge_terms(Xn[:-1], Xn[1:], tn[:-1], tn[1:])
+    return np.vstack([Xn[:1], P]), np.concatenate([tn[:1], tt])
+
+
+def trajectory_cost(problem: PlanningProblem, q: np.ndarray, t: np.ndarray) -> float:
+    """Cost of an executed trajectory: Σ_{k>=1} H(q_k, t_k) (the start term is left out).
+
+    For a plan built by :func:`expand_path` this equals the sum of its edge costs.
+
+    Parameters
+    ----------
+    q : ndarray, shape (K, D)
+    t : ndarray, shape (K,), int
+
+    Returns
+    -------
+    float
+    """
+    q = np.asarray(q, dtype=float)
+    t = np.asarray(t, dtype=np.int64)
+    return float(_cost(problem, q[1:], t[1:]).sum())
+
+
+# --------------------------------------------------------------------------------------------
+# Sampling and components
+# --------------------------------------------------------------------------------------------
+
+def sample_guide_mixture(problem: PlanningProblem, n: int, rng: np.random.Generator,
+                         cov_scale: float = 1.0) -> np.ndarray:
+    """Draw from the Gaussian mixture of the guide points, truncated to the joint limits.
+
+    Each draw picks a slot t uniformly and samples N(guide[t], cov_scale · guide_cov[t])
+    (Sec. 3.2.1). Draws outside the limits are rejected and redrawn; after 20 rounds any still
+    missing are clipped to the limits.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    n : int
+        Number of samples.
+    rng : numpy.random.Generator
+    cov_scale : float
+        Factor on every covariance.
+
+    Returns
+    -------
+    ndarray, shape (n, D)
+    """
+    D, T = problem.dim, problem.T
+    out = np.empty((n, D))
+    have = 0
+    std = math.sqrt(cov_scale)
+    for _ in range(20):
+        need = n - have
+        if need == 0:
+            break
+        m = need + need // 2 + 4
+        slot = rng.integers(0, T, size=m)
+        z = rng.standard_normal((m, D))
+        X = problem.guide[slot] + std * np.einsum("nij,nj->ni", problem.cov_sqrt[slot], z)
+        ok = np.all((X >= problem.lower) & (X <= problem.upper), axis=1)
+        X = X[ok][:need]
+        out[have:have + len(X)] = X
+        have += len(X)
+    if have < n:
+        slot = rng.integers(0, T, size=n - have)
+        z = rng.standard_normal((n - have, D))
+        X = problem.guide[slot] + std * np.einsum("nij,nj->ni", problem.cov_sqrt[slot], z)
+        out[have:] = np.clip(X, problem.lower, problem.upper)
+    return out
+
+
+def guide_components(problem: PlanningProblem) -> np.ndarray:
+    """Label the components C_i of the guiding path (Sec. 3.2.1, initialisation).
+
+    Collision-free guide points are nodes; adjacent free points whose straight edge is free
+    belong to the same component.
+
+    Returns
+    -------
+    ndarray, shape (T,), int
+        Component label 0, 1, ... along the path, -1 for guide points in collision.
+    """
+    free = ~_in_collision(problem, problem.guide)
+    pair = np.flatnonzero(free[:-1] & free[1:])
+    joined = np.zeros(problem.T - 1, dtype=bool)
+    joined[pair] = _edge_free(problem, problem.guide[pair], problem.guide[pair + 1])
+    starts = free.copy()
+    starts[1:] &= ~joined  # a free point starts a component unless joined to its predecessor
+    labels = np.cumsum(starts) - 1
+    return np.where(free, labels, -1)
+
+
+# --------------------------------------------------------------------------------------------
+# Growing storage and nearest neighbours
+# --------------------------------------------------------------------------------------------
+
+class _Grow:
+    """A numpy array that grows by doubling (amortised O(1) appends)."""
+
+    def __init__(self, shape_tail=(), dtype=float, capacity=1024):
+        self.data = np.empty((capacity, *shape_tail), dtype=dtype)
+        self.n = 0
+
+    def append(self, values) -> np.ndarray:
+        values = np.asarray(values, dtype=self.data.dtype)
+        k = len(values)
+        if self.n + k > len(self.data):
+            cap = max(2 * len(self.data), self.n + k)
+            new = np.empty((cap, *self.data.shape[1:]), dtype=self.data.dtype)
+            new[:self.n] = self.data[:self.n]
+            self.data = new
+        self.data[self.n:self.n + k] = values
+        self.n += k
+        return np.arange(self.n - k, self.n)
+
+    def view(self) -> np.ndarray:
+        return self.data[:self.n]
+
+
+class NeighbourIndex:
+    """Nearest and k-nearest-within-radius queries over a growing point set.
+
+    A Bentley–Saxe forest of ``cKDTree`` of doubling sizes (a new tree is merged with its
+    predecessors while they are no larger) plus a brute-force buffer of at most ``leaf`` of the
+    latest points. Insertion costs O(log² n) amortised, a query O(log n) tree queries.
+
+    Parameters
+    ----------
+    dim : int
+        Dimension D of the points.
+    leaf : int
+        Size of the brute-force buffer.
+    """
+
+    def __init__(self, dim: int, leaf: int = 128):
+        self.dim = dim
+        self.leaf = leaf
+        self.trees: list[tuple[cKDTree, np.ndarray, np.ndarray]] = []
+        self.buf_x = np.empty((leaf, dim))
+        self.buf_id = np.empty(leaf, dtype=np.int64)
+        self.nbuf = 0
+        self.n = 0
+
+    def add(self, X: np.ndarray, ids: np.ndarray) -> None:
+        """Insert points X (k, D) with integer labels ids (k,)."""
+        i = 0
+        while i < len(X):
+            take = min(self.leaf - self.nbuf, len(X) - i)
+            self.buf_x[self.nbuf:self.nbuf + take] = X[i:i + take]
+            self.buf_id[self.nbuf:self.nbuf + take] = ids[i:i + take]
+            self.nbuf += take
+            i += take
+            if self.nbuf == self.leaf:
+                self._flush()
+        self.n += len(X)
+
+    def _flush(self) -> None:
+        X = self.buf_x[:self.nbuf].copy()
+        ids = self.buf_id[:self.nbuf].copy()
+        self.nbuf = 0
+        while self.trees and len(self.trees[-1][1]) <= len(ids):
+            _, tid, tx = self.trees.pop()
+            X = np.vstack([tx, X])
+            ids = np.concatenate([tid, ids])
+        self.trees.append((cKDTree(X), ids, X))
+
+    def query(self, Q: np.ndarray, k: int, radius: float = np.inf):
+        """The at most k nearest points within ``radius`` of each query point.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (M, D)
+        k : int
+        radius : float
+
+        Returns
+        -------
+        dist : ndarray, shape (M, k'), k' <= k
+            Distances, ``inf`` where fewer than k points qualify; rows are not sorted.
+        ids : ndarray, shape (M, k'), int
+            Their labels, -1 where missing.
+        """
+        M = len(Q)
+        ds, js = [], []
+        for tree, tid, _ in self.trees:
+            kk = min(k, tree.n)
+            d, i = tree.query(Q, k=kk, distance_upper_bound=radius)
+            d = np.asarray(d).reshape(M, kk)
+            i = np.asarray(i).reshape(M, kk)
+            ds.append(d)
+            js.append(np.append(tid, -1)[i])  # index tree.n (missing) -> -1
+        if self.nbuf:
+            diff = Q[:, None, :] - self.buf_x[None, :self.nbuf, :]
+            d = np.sqrt(np.einsum("mpd,mpd->mp", diff, diff))
+            d[d > radius] = np.inf
+            ds.append(d)
+            js.append(np.broadcast_to(self.buf_id[:self.nbuf], d.shape))
+        if not ds:
+            return np.full((M, 0), np.inf), np.full((M, 0), -1, dtype=np.int64)
+        d = np.hstack(ds)
+        j = np.hstack(js)
+        if d.shape[1] > k:
+            sel = np.argpartition(d, k - 1, axis=1)[:, :k]
+            d = np.take_along_axis(d, sel, axis=1)
+            j = np.take_along_axis(j, sel, axis=1)
+        j = np.where(np.isfinite(d), j, -1)
+        return d, j
+
+    def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (M,) and label (M,) of the nearest point to each of Q (M, D)."""
+        d, j = self.query(Q, 1)
+        if d.shape[1] == 0:
+            return np.full(len(Q), np.inf), np.full(len(Q), -1, dtype=np.int64)
+        best = np.argmin(d, axis=1)
+        rows = np.arange(len(Q))
+        return d[rows, best], j[rows, best]
+
+
+class SampleStream:
+    """Samples served from fixed-size chunks, so the sequence does not depend on batch sizes.
+
+    Parameters
+    ----------
+    draw : callable
+        ``draw(n) -> (n, D)`` draws n samples from the planner's distribution.
+    chunk : int
+        Samples drawn per call of ``draw``.
+    """
+
+    def __init__(self, draw: Callable[[int], np.ndarray], chunk: int = 1024):
+        self.draw = draw
+        self.chunk = chunk
+        self.buf = np.zeros((0, 0))
+        self.pos = 0
+
+    def take(self, n: int) -> np.ndarray:
+        """The next n samples, shape (n, D)."""
+        parts = []
+        while n > 0:
+            if self.pos == len(self.buf):
+                self.buf, self.pos = self.draw(self.chunk), 0
+            k = min(n, len(self.buf) - self.pos)
+            parts.append(self.buf[self.pos:self.pos + k])
+            self.pos += k
+            n -= k
+        return np.vstack(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# The roadmap (global graph) shared by MC-RRM and PRM
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class RoadmapSnapshot:
+    """The roadmap at one sample count, for plotting (Figure 4).
+
+    Attributes
+    ----------
+    samples : int
+        Samples drawn so far.
+    nodes : ndarray, shape (n, D)
+    edges : ndarray, shape (m, 2), int
+        Directed edges (source, target); a level edge appears in both directions.
+    component : ndarray, shape (n,), int
+        Component C_i of each node, -1 for nodes not from a component.
+    sample_points : ndarray, shape (s, D)
+        The raw samples drawn.
+    """
+
+    samples: int
+    nodes: np.ndarray
+    edges: np.ndarray
+    component: np.ndarray
+    sample_points: np.ndarray
+
+
+class Roadmap:
+    """The global graph: nodes with slots and component labels, directed weighted edges.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    d_max : float
+        Cap on the connection radius (same units as the joints).
+    radius : float, optional
+        Fixed connection radius; None for the shrinking RRG radius (see module docstring).
+    gamma_factor : float
+        Factor on the RRG constant γ*.
+    k_factor : float or None
+        Factor on the k-nearest RRG bound e (1 + 1/D) log n; None for no cap.
+    """
+
+    def __init__(self, problem: PlanningProblem, d_max: float, radius: float | None = None,
+                 gamma_factor: float = 1.0, k_factor: float | None = 1.0):
+        self.problem = problem
+        D = problem.dim
+        self.d_max = d_max
+        self.radius = radius
+        self.k_factor = k_factor
+        zeta = math.pi ** (D / 2) / math.gamma(D / 2 + 1)  # volume of the unit D-ball
+        vol = float(np.prod(problem.upper - problem.lower))
+        self.gamma = gamma_factor * 2.0 * (1 + 1 / D) ** (1 / D) * (vol / zeta) ** (1 / D)
+        self._X = _Grow((D,), float)
+        self._t = _Grow((), np.int64)
+        self._label = _Grow((), np.int32)
+        self._src = _Grow((), np.int32, 4096)
+        self._dst = _Grow((), np.int32, 4096)
+        self._w = _Grow((), float, 4096)
+        self.index = NeighbourIndex(D)
+
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return self._X.n
+
+    @property
+    def m(self) -> int:
+        """Number of directed edges."""
+        return self._w.n
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """Node configurations, shape (n, D) (a view)."""
+        return self._X.view()
+
+    @property
+    def times(self) -> np.ndarray:
+        """Node slots, shape (n,) (a view)."""
+        return self._t.view()
+
+    @property
+    def labels(self) -> np.ndarray:
+        """Node component labels, shape (n,) (a view)."""
+        return self._label.view()
+
+    def edges(self) -> np.ndarray:
+        """Directed edges, shape (m, 2) int32 (a copy)."""
+        return np.stack([self._src.view(), self._dst.view()], axis=1)
+
+    def connection_rule(self, n) -> tuple[np.ndarray, np.ndarray]:
+        """Connection radius r_n and neighbour cap k_n for a roadmap of n nodes (RRG, Sec. 3.2.1).
+
+        Parameters
+        ----------
+        n : int or ndarray of int
+            Node counts (a new node uses the count including itself).
+
+        Returns
+        -------
+        r, k : ndarray (float), ndarray (int), shaped like n
+        """
+        n = np.maximum(np.asarray(n, dtype=float), 2.0)
+        D = self.problem.dim
+        if self.radius is not None:
+            r = np.full(n.shape, float(self.radius))
+        else:
+            r = np.minimum(self.gamma * (np.log(n) / n) ** (1 / D), self.d_max)
+        if self.k_factor is None:
+            k = n.astype(np.int64)
+        else:
+            k = np.maximum(1, np.ceil(self.k_factor * math.e * (1 + 1 / D) * np.log(n)))
+        return r, k.astype(np.int64)
+
+    def add_nodes(self, X: np.ndarray, t: np.ndarray, label) -> np.ndarray:
+        """Append nodes (not yet in the neighbour index); return their ids."""
+        ids = self._X.append(X)
+        self._t.append(t)
+        self._label.append(np.broadcast_to(np.asarray(label, dtype=np.int32), (len(X),)))
+        return ids
+
+    def add_pairs(self, a: np.ndarray, b: np.ndarray) -> None:
+        """Add the directed edges of free node pairs (a[i], b[i]), forward in time, with costs."""
+        ta, tb = self.times[a], self.times[b]
+        src = np.concatenate([a[ta <= tb], b[tb <= ta]])  # level pairs get both directions
+        dst = np.concatenate([b[ta <= tb], a[tb <= ta]])
+        X = self.nodes
+        w = edge_cost(self.problem, X[src], X[dst], self.times[src], self.times[dst])
+        self._src.append(src)
+        self._dst.append(dst)
+        self._w.append(w)
+
+    def connect(self, ids: np.ndarray, parents: np.ndarray | None = None) -> None:
+        """Connect new nodes to the roadmap (RRG step) and insert them in the neighbour index.
+
+        Each new node is joined to the at most k_n nearest nodes within r_n among the indexed
+        nodes and the earlier nodes of ``ids``, when ``edge_free`` accepts the edge (one call for
+        all). ``parents[i]`` (or -1) is a node already known to be joined to ``ids[i]`` by a free
+        edge; that edge is added without a check.
+        """
+        M = len(ids)
+        if M == 0:
+            return
+        X = self.nodes
+        Xn = X[ids]
+        r, k = self.connection_rule(ids + 1)  # the rule for the node count when each is added
+        d_old, j_old = self.index.query(Xn, int(k.max()), float(r.max()))
+        diff = Xn[:, None, :] - Xn[None, :, :]
+        d_new = np.sqrt(np.einsum("ijd,ijd->ij", diff, diff))
+        d_new[np.triu_indices(M)] = np.inf  # row i sees only earlier new nodes j < i
+        d = np.hstack([d_old, d_new])
+        j = np.hstack([j_old, np.broadcast_to(ids, (M, M))])
+        if parents is not None:
+            d[j == parents[:, None]] = np.inf  # the parent edge is added separately
+        d[d > r[:, None]] = np.inf
+        order = np.argsort(d, axis=1, kind="stable")[:, :int(k.max())]
+        d = np.take_along_axis(d, order, axis=1)
+        j = np.take_along_axis(j, order, axis=1)
+        d[np.arange(d.shape[1])[None, :] >= k[:, None]] = np.inf  # at most k_n per node
+        ok = np.isfinite(d)
+        a = np.broadcast_to(ids[:, None], d.shape)[ok]
+        b = j[ok]
+        free = _edge_free(self.problem, X[a], X[b])  # one batched check
+        a, b = a[free], b[free]
+        if parents is not None:
+            has = parents >= 0
+            a = np.concatenate([a, ids[has]])
+            b = np.concatenate([b, parents[has]])
+        self.add_pairs(a, b)
+        self.index.add(Xn, ids)
+
+    def shortest_path(self, start: int, goal: int, limit: float = np.inf):
+        """Dijkstra from ``start`` to ``goal`` over the directed graph.
+
+        Returns
+        -------
+        cost : float
+            ``inf`` when the goal is unreachable within ``limit``.
+        path : ndarray, shape (p,), int
+            Node ids from start to goal (empty when unreachable).
+        """
+        n = self.n
+        G = csr_matrix((self._w.view(), (self._src.view(), self._dst.view())), shape=(n, n))
+        dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True,
+                              limit=limit)
+        if not np.isfinite(dist[goal]):
+            return np.inf, np.zeros(0, dtype=np.int64)
+        path = [goal]
+        while path[-1] != start:
+            path.append(pred[path[-1]])
+        return float(dist[goal]), np.array(path[::-1], dtype=np.int64)
+
+    def snapshot(self, samples: int, sample_points: np.ndarray) -> RoadmapSnapshot:
+        """Copy of the roadmap for plotting."""
+        return RoadmapSnapshot(samples, self.nodes.copy(), self.edges(), self.labels.copy(),
+                               np.array(sample_points, copy=True))
+
+
+# --------------------------------------------------------------------------------------------
+# Plans and the anytime driver
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Plan:
+    """A planner's result on the aligned time axis.
+
+    Attributes
+    ----------
+    q : ndarray, shape (K, D)
+        Executed configurations, one per executed time step (each edge interpolated at its
+        slots); empty (0, D) when there is no solution.
+    t : ndarray, shape (K,), int
+        Aligned slot of each configuration, non-decreasing from 0 to T-1 (a level edge repeats
+        a slot; a path that follows the guide has K = T and t = 0..T-1).
+    cost : float
+        Σ_{k>=1} H(q_k, t_k), equal to the sum of the path's edge costs; ``inf`` if unsolved.
+    status : str
+        "solved" or "no_solution".
+    history : list of (int, float, float)
+        (samples, best cost, seconds) at every Dijkstra run since the first solution; the cost
+        never increases.
+    samples : int
+        Samples drawn.
+    seconds : float
+        Wall-clock planning time.
+    method : str
+        "mcrrm", "prm", "rrt", "mean" or "grid".
+    nodes : ndarray, shape (n, D)
+        Roadmap (or tree) nodes.
+    edges : ndarray, shape (m, 2), int
+        Roadmap edges as node-index pairs.
+    component : ndarray, shape (n,), int
+        Component C_i of each node, -1 for nodes not from a component.
+    sample_points : ndarray, shape (s, D)
+        The raw samples drawn.
+    path_nodes : ndarray, shape (p,), int
+        Node ids of the returned path.
+    node_times : ndarray, shape (n,), int
+        Slot of each node in the roadmap's time alignment (empty for RRT, which has none).
+    snapshots : list of RoadmapSnapshot
+        Roadmaps stored at the requested sample counts.
+    """
+
+    q: np.ndarray
+    t: np.ndarray
+    cost: float
+    status: str
+    history: list
+    samples: int
+    seconds: float
+    method: str
+    nodes: np.ndarray
+    edges: np.ndarray
+    component: np.ndarray
+    sample_points: np.ndarray
+    path_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    node_times: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    snapshots: list = field(default_factory=list)
+
+    @property
+    def solved(self) -> bool:
+        """True when a path was found."""
+        return self.status == "solved"
+
+
+@dataclass(frozen=True)
+class MCRRMOptions:
+    """Options of :func:`plan_mcrrm` (see the module docstring for each rule).
+
+    Parameters
+    ----------
+    d_max : float, optional
+        Extension step and cap on the connection radius, in joint units; default 5% of the
+        diagonal of the joint-limit box.
+    radius : float, optional
+        Fixed connection radius instead of the shrinking RRG radius.
+    gamma_factor : float
+        Factor on the RRG constant γ* (1.0: the bound itself).
+    k_factor : float or None
+        Factor on the k-nearest cap e (1 + 1/D) log n; None: no cap (pure radius).
+    cov_scale : float
+        Factor on the guide covariances when sampling the mixture.
+    max_samples : int
+        Sample budget (the paper's 100,000).
+    max_seconds : float, optional
+        Wall-clock cap (makes the result machine-dependent).
+    dijkstra_every : int
+        Dijkstra every this many samples up to 10 times as many, then ten times per decade
+        (see :func:`dijkstra_schedule`).
+    converge_window : int, optional
+        Stop when the best cost fell by at most ``converge_rtol`` over this many samples;
+        None: never stop early (the paper's protocol).
+    converge_rtol : float
+        Relative tolerance of the convergence test.
+    batch_max : int
+        Largest number of samples processed per iteration (1: strictly sequential).
+    snapshots : tuple of int
+        Sample counts at which to store a :class:`RoadmapSnapshot` (0: after initialisation).
+    """
+
+    d_max: float | None = None
+    radius: float | None = None
+    gamma_factor: float = 1.0
+    k_factor: float | None = 1.0
+    cov_scale: float = 1.0
+    max_samples: int = 100_000
+    max_seconds: float | None = None
+    dijkstra_every: int = 100
+    converge_window: int | None = None
+    converge_rtol: float = 1e-3
+    batch_max: int = 64
+    snapshots: tuple = ()
+
+    def __post_init__(self):
+        _check_common_options(self)
+        if not self.cov_scale > 0:
+            raise ValueError(f"cov_scale: must be > 0, got {self.cov_scale}")
+
+
+def _check_common_options(o) -> None:
+    """Validate the option fields shared by MC-RRM and PRM."""
+    if o.d_max is not None and not o.d_max > 0:
+        raise ValueError(f"d_max: must be > 0, got {o.d_max}")
+    if o.radius is not None and not o.radius > 0:
+        raise ValueError(f"radius: must be > 0, got {o.radius}")
+    if not o.gamma_factor > 0:
+        raise ValueError(f"gamma_factor: must be > 0, got {o.gamma_factor}")
+    if o.k_factor is not None and not o.k_factor > 0:
+        raise ValueError(f"k_factor: must be > 0 or None, got {o.k_factor}")
+    if int(o.max_samples) != o.max_samples or o.max_samples < 0:
+        raise ValueError(f"max_samples: must be an integer >= 0, got {o.max_samples}")
+    if o.max_seconds is not None and not o.max_seconds > 0:
+        raise ValueError(f"max_seconds: must be > 0, got {o.max_seconds}")
+    if int(o.dijkstra_every) != o.dijkstra_every or o.dijkstra_every < 1:
+        raise ValueError(f"dijkstra_every: must be an integer >= 1, got {o.dijkstra_every}")
+    if o.converge_window is not None and not o.converge_window >= 1:
+        raise ValueError(f"converge_window: must be >= 1 or None, got {o.converge_window}")
+    if not o.converge_rtol >= 0:
+        raise ValueError(f"converge_rtol: must be >= 0, got {o.converge_rtol}")
+    if int(o.batch_max) != o.batch_max or o.batch_max < 1:
+        raise ValueError(f"batch_max: must be an integer >= 1, got {o.batch_max}")
+    if any(int(s) != s or s < 0 for s in o.snapshots):
+        raise ValueError(f"snapshots: sample counts must be integers >= 0, got {o.snapshots}")
+
+
+def default_d_max(problem: PlanningProblem) -> float:
+    """Default extension step: 5% of the diagonal of the joint-limit box."""
+    return 0.05 * float(np.linalg.norm(problem.upper - problem.lower))
+
+
+def dijkstra_schedule(every: int, max_samples: int) -> np.ndarray:
+    """Sample counts at which Dijkstra runs: 0, every, 2 every, ..., 10 every, then the R10
+    preferred numbers (1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8) times 10 every 10^k, and
+    ``max_samples``.
+
+    Returns
+    -------
+    ndarray, shape (c,), int
+        Increasing, from 0 to ``max_samples``.
+    """
+    pts = set(range(0, 10 * every + 1, every))
+    base = 10 * every
+    while base <= max_samples:
+        pts.update(int(round(m * base)) for m in (1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8))
+        base *= 10
+    return np.array(sorted(p for p in pts | {int(max_samples)} if p <= max_samples))
+
+
+def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int], np.ndarray],
+                start: int, goal: int, options, batch_size: Callable[[int], int],
+                method: str, clock_start: float, return_if_solved_at_zero: bool = False) -> Plan:
+    """Grow a roadmap by batches of samples and run Dijkstra on a schedule (anytime planning).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    roadmap : Roadmap
+        Already initialised (start and goal nodes present).
+    grow : callable
+        ``grow(B) -> (B, D)`` draws B samples, adds their nodes and edges, returns the samples.
+    start, goal : int
+        Node ids of the start and goal.
+    options : MCRRMOptions or baselines.PRMOptions
+        Budget, schedule and snapshot fields.
+    batch_size : callable
+        ``batch_size(samples) -> B``, the batch rule.
+    method : str
+        Name stored in the plan.
+    clock_start : float
+        ``time.perf_counter()`` when planning started.
+    return_if_solved_at_zero : bool
+        Return as soon as the first Dijkstra (before any sample) finds a path (MC-RRM's free
+        guiding path).
+
+    Returns
+    -------
+    Plan
+    """
+    o = options
+    samples = 0
+    drawn = _Grow((problem.dim,), float)
+    snaps = sorted(set(int(s) for s in o.snapshots))
+    snapshots = []
+    best, best_path = np.inf, np.zeros(0, dtype=np.int64)
+    history: list[tuple[int, float, float]] = []
+    checkpoints = dijkstra_schedule(o.dijkstra_every, o.max_samples).tolist()
+    last_dijkstra = -1
+    while True:
+        # Batch boundaries depend only on the sample count and the checkpoints, so a run with
+        # a larger budget repeats a smaller run's roadmap and history.
+        elapsed = perf_counter() - clock_start
+        out_of_time = o.max_seconds is not None and elapsed >= o.max_seconds
+        done = samples >= o.max_samples or out_of_time
+        if snaps and snaps[0] <= samples:
+            while snaps and snaps[0] <= samples:
+                snaps.pop(0)
+            snapshots.append(roadmap.snapshot(samples, drawn.view()))
+        converged = False
+        due = bool(checkpoints) and checkpoints[0] <= samples
+        while checkpoints and checkpoints[0] <= samples:
+            checkpoints.pop(0)
+        if due or (done and last_dijkstra != samples):
+            cost, path = roadmap.shortest_path(start, goal, limit=best)
+            last_dijkstra = samples
+            if cost < best:
+                best, best_path = cost, path
+            if np.isfinite(best):
+                history.append((samples, best, perf_counter() - clock_start))
+                if o.converge_window is not None:
+                    old = [c for s, c, _ in history if s <= samples - o.converge_window]
+                    converged = bool(old) and old[-1] - best <= o.converge_rtol * best
+            if samples == 0 and return_if_solved_at_zero and np.isfinite(best):
+                done = True
+        if done or converged:
+            break
+        B = min(batch_size(samples), checkpoints[0] - samples)
+        drawn.append(grow(B))
+        samples += B
+    if np.isfinite(best):
+        q, t = expand_path(roadmap.nodes[best_path], roadmap.times[best_path])
+        status = "solved"
+    else:
+        q, t = np.zeros((0, problem.dim)), np.zeros(0, dtype=np.int64)
+        status = "no_solution"
+    return Plan(q=q, t=t, cost=float(best), status=status, history=history, samples=samples,
+                seconds=perf_counter() - clock_start, method=method,
+                nodes=roadmap.nodes.copy(), edges=roadmap.edges(),
+                component=roadmap.labels.astype(np.int64), sample_points=drawn.view().copy(),
+                path_nodes=best_path, node_times=roadmap.times.copy(), snapshots=snapshots)
+
+
+# --------------------------------------------------------------------------------------------
+# MC-RRM
+# --------------------------------------------------------------------------------------------
+
+def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
+               rng: np.random.Generator | int | None = None) -> Plan:
+    """Plan with MC-RRM from ``guide[0]`` to ``guide[-1]`` (Sec. 3.2.1).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    options : MCRRMOptions
+    rng : numpy.random.Generator or int or None
+        Random source (an int is a seed).
+
+    Returns
+    -------
+    Plan
+        ``status`` "no_solution" (not an exception) when no path is found within the budget.
+
+    Raises
+    ------
+    ValueError
+        When the start or the goal is in collision.
+    """
+    clock = perf_counter()
+    rng = np.random.default_rng(rng)
+    check_endpoints(problem)
+    o = options
+    d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
+    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor)
+
+    # Initialisation: free guide points as nodes, components C_i (Sec. 3.2.1)
+    labels = guide_components(problem)
+    slots = np.flatnonzero(labels >= 0)
+    ids = rm.add_nodes(problem.guide[slots], slots, labels[slots])
+    same = labels[slots[:-1]] == labels[slots[1:]]  # consecutive free points, joined edge
+    rm.add_pairs(ids[:-1][same], ids[1:][same])
+    rm.index.add(problem.guide[slots], ids)
+    n_comp = int(labels.max()) + 1
+    comps = []
+    for c in range(n_comp):
+        index = NeighbourIndex(problem.dim)
+        mine = labels[slots] == c
+        index.add(problem.guide[slots][mine], ids[mine])
+        comps.append(index)
+    start, goal = int(ids[0]), int(ids[-1])
+
+    stream = SampleStream(lambda n: sample_guide_mixture(problem, n, rng, o.cov_scale))
+
+    def grow(B: int) -> np.ndarray:
+        S = stream.take(B)  # samples of the Gaussian mixture of the guide points (Sec. 3.2.1)
+        near = np.stack([c.nearest(S)[1] for c in comps], axis=1)  # (B, n_comp) nearest per C_i
+        parent = near.reshape(-1)
+        comp = np.tile(np.arange(n_comp), B)
+        target = np.repeat(S, n_comp, axis=0)
+        Xp = rm.nodes[parent]
+        v = target - Xp
+        dist = np.linalg.norm(v, axis=1)
+        step = np.minimum(1.0, d_max / np.maximum(dist, 1e-300))  # extend by at most d_max
+        Xnew = Xp + step[:, None] * v
+        move = dist > 1e-12 * d_max
+        Xp, Xnew, parent, comp = Xp[move], Xnew[move], parent[move], comp[move]
+        ok = _edge_free(problem, Xp, Xnew)
+        Xnew, parent, comp = Xnew[ok], parent[ok], comp[ok]
+        new = rm.add_nodes(Xnew, time_index(problem, Xnew), comp)  # k(x) (Sec. 3.2.2)
+        rm.connect(new, parent)  # joins C_i and the global graph, RRG edges to any C_j
+        for c in range(n_comp):
+            mine = comp == c
+            if np.any(mine):
+                comps[c].add(Xnew[mine], new[mine])
+        return S
+
+    def batch_size(samples: int) -> int:
+        return int(min(max(samples // 32, 1), o.batch_max))
+
+    return run_anytime(problem, rm, grow, start, goal, o, batch_size, "mcrrm", clock,
+                       return_if_solved_at_zero=True)

@@ -1,0 +1,131 @@
+"""Tests of the mean, RRT-Connect and PRM baselines, and of MC-RRM against PRM (Figure 5)."""
+
+import numpy as np
+import pytest
+
+from dgmp.baselines import (PRMOptions, RRTOptions, _drop_collinear, arc_length_times,
+                            plan_mean, plan_prm, plan_rrt)
+from dgmp.mcrrm import MCRRMOptions, edge_cost, plan_mcrrm, trajectory_cost
+from dgmp.planar import WALL, planar_problem
+
+# a wall across the guiding path with a gap near the top of the square
+GAP_WALL = np.array([[0.45, -0.1], [0.55, -0.1], [0.55, 0.85], [0.45, 0.85]])
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return planar_problem()
+
+
+@pytest.fixture(scope="module")
+def gap_problem():
+    return planar_problem(obstacles=[GAP_WALL])
+
+
+def densely_free(problem, q, step=1e-3):
+    """True when every straight move between consecutive configurations is free at ``step``."""
+    a, b = q[:-1], q[1:]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(int), 1)
+    e = np.repeat(np.arange(len(a)), n + 1)
+    f = np.concatenate([np.linspace(0, 1, k + 1) for k in n])
+    pts = a[e] + f[:, None] * (b[e] - a[e])
+    return not problem.in_collision(pts).any() and problem.edge_free(a, b).all()
+
+
+def well_formed(problem, plan):
+    """Start and goal at the ends, slots non-decreasing from 0 to T-1."""
+    return (np.array_equal(plan.q[0], problem.guide[0])
+            and np.array_equal(plan.q[-1], problem.guide[-1])
+            and plan.t[0] == 0 and plan.t[-1] == problem.T - 1
+            and np.all(np.diff(plan.t) >= 0) and len(plan.q) == len(plan.t))
+
+
+def cost_at(plan, n):
+    """Best cost found with at most n samples (inf before the first solution)."""
+    return min((c for s, c, _ in plan.history if s <= n), default=np.inf)
+
+
+# --- mean ----------------------------------------------------------------------------------
+
+def test_mean_is_the_guiding_path_and_collides_here(problem):
+    """The mean baseline returns the guide unchecked; around the obstacle it is in collision."""
+    plan = plan_mean(problem)
+    assert plan.status == "solved" and plan.samples == 0
+    assert np.array_equal(plan.q, problem.guide) and np.array_equal(plan.t, np.arange(problem.T))
+    t = np.arange(1, problem.T)
+    assert plan.cost == pytest.approx(problem.cost(problem.guide[1:], t).sum())
+    assert problem.in_collision(plan.q).any()
+
+
+# --- RRT -----------------------------------------------------------------------------------
+
+def test_arc_length_times_known_answer():
+    """Slots are proportional to arc length: lengths 1 and 3 over 5 slots give 0, 1, 4."""
+    X = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
+    assert np.array_equal(arc_length_times(X, 5), [0, 1, 4])
+
+
+def test_drop_collinear_keeps_the_geometry():
+    """Interior nodes of straight runs are dropped, corners kept."""
+    X = np.array([[0, 0], [1, 0], [2, 0], [2, 1], [2, 2], [3, 3]], dtype=float)
+    assert np.array_equal(_drop_collinear(X), [0, 2, 4, 5])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rrt_finds_a_collision_free_path_through_a_gap(gap_problem, seed):
+    """RRT-Connect finds a densely collision-free, time-parameterised path through the gap."""
+    assert not densely_free(gap_problem, plan_mean(gap_problem).q)  # negative control
+    plan = plan_rrt(gap_problem, RRTOptions(max_samples=20000), rng=seed)
+    assert plan.status == "solved" and well_formed(gap_problem, plan)
+    assert densely_free(gap_problem, plan.q)
+    assert plan.q[:, 1].max() > 0.85  # it went through the gap above the wall
+    assert plan.cost == pytest.approx(trajectory_cost(gap_problem, plan.q, plan.t))
+    # the executed slots follow the arc length along the path
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(plan.q, axis=0), axis=1))])
+    assert np.all(np.abs(s / s[-1] * (gap_problem.T - 1) - plan.t) <= 1.0 + 1e-9)
+
+
+def test_rrt_on_the_default_problem_and_no_solution(problem):
+    """RRT solves the default problem collision-free and reports no_solution behind a wall."""
+    plan = plan_rrt(problem, rng=0)
+    assert plan.status == "solved" and densely_free(problem, plan.q)
+    blocked = plan_rrt(planar_problem(obstacles=[WALL]), RRTOptions(max_samples=300), rng=0)
+    assert blocked.status == "no_solution" and blocked.samples == 300 and blocked.q.shape == (0, 2)
+
+
+# --- PRM -----------------------------------------------------------------------------------
+
+def test_prm_plan_is_collision_free_and_anytime(problem):
+    """PRM's path is densely free, its history never increases, its cost is its edge costs."""
+    plan = plan_prm(problem, PRMOptions(max_samples=3000), rng=0)
+    assert plan.status == "solved" and well_formed(problem, plan)
+    assert densely_free(problem, plan.q)
+    s, c, _ = map(np.array, zip(*plan.history))
+    assert np.all(np.diff(s) > 0) and np.all(np.diff(c) <= 0)
+    X, t = plan.nodes[plan.path_nodes], plan.node_times[plan.path_nodes]
+    assert plan.cost == pytest.approx(edge_cost(problem, X[:-1], X[1:], t[:-1], t[1:]).sum())
+    assert plan.cost == pytest.approx(trajectory_cost(problem, plan.q, plan.t))
+    assert np.all(plan.component == -1)
+
+
+def test_prm_wall_and_bad_endpoints(problem):
+    """PRM returns no_solution behind a wall and refuses a start in collision."""
+    blocked = plan_prm(planar_problem(obstacles=[WALL]), PRMOptions(max_samples=500), rng=0)
+    assert blocked.status == "no_solution" and blocked.cost == np.inf
+    box = np.array([[0.05, 0.45], [0.15, 0.45], [0.15, 0.55], [0.05, 0.55]])
+    with pytest.raises(ValueError, match="start"):
+        plan_prm(planar_problem(obstacles=[box]), rng=0)
+    with pytest.raises(ValueError, match="start"):
+        plan_rrt(planar_problem(obstacles=[box]), rng=0)
+
+
+def test_figure5_mcrrm_below_prm(problem):
+    """MC-RRM's cost is below PRM's at 3000 samples for seeds 0-4, and in median at 1000."""
+    at_1k = []
+    for seed in range(5):
+        mc = plan_mcrrm(problem, MCRRMOptions(max_samples=3000), rng=seed)
+        prm = plan_prm(problem, PRMOptions(max_samples=3000), rng=seed)
+        assert cost_at(mc, 3000) < cost_at(prm, 3000), (seed, mc.cost, prm.cost)
+        at_1k.append((cost_at(mc, 1000), cost_at(prm, 1000)))
+    mc_1k, prm_1k = np.median(at_1k, axis=0)
+    assert mc_1k < prm_1k, at_1k

@@ -1,0 +1,386 @@
+"""Tests of the MC-RRM planner (Sec. 3.2.1-3.2.2) on the 2-D problem of Figure 4."""
+
+import numpy as np
+import pytest
+from matplotlib.path import Path
+
+from dgmp.baselines import plan_mean
+from dgmp.mcrrm import (MCRRMOptions, NeighbourIndex, PlanningProblem, edge_cost, expand_path,
+                        guide_components, plan_mcrrm, sample_guide_mixture, time_index,
+                        trajectory_cost)
+from dgmp.planar import (DEFAULT_OBSTACLE, WALL, grid_optimum, planar_problem,
+                         points_in_polygons, segments_free)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return planar_problem()
+
+
+@pytest.fixture(scope="module")
+def plan_2k(problem):
+    return plan_mcrrm(problem, MCRRMOptions(max_samples=2000), rng=0)
+
+
+@pytest.fixture(scope="module")
+def plan_5k(problem):
+    return plan_mcrrm(problem, MCRRMOptions(max_samples=5000, snapshots=(0, 40, 400)), rng=0)
+
+
+def densely_free(problem, q, step=1e-3):
+    """True when every straight move between consecutive configurations is free at ``step``."""
+    a, b = q[:-1], q[1:]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(int), 1)
+    e = np.repeat(np.arange(len(a)), n + 1)
+    f = np.concatenate([np.linspace(0, 1, k + 1) for k in n])
+    pts = a[e] + f[:, None] * (b[e] - a[e])
+    return not problem.in_collision(pts).any() and problem.edge_free(a, b).all()
+
+
+def with_fields(problem, **changes):
+    """A copy of a PlanningProblem's constructor arguments with some replaced."""
+    fields = dict(lower=problem.lower, upper=problem.upper, guide=problem.guide,
+                  guide_cov=problem.guide_cov, cost=problem.cost,
+                  in_collision=problem.in_collision, edge_free=problem.edge_free)
+    fields.update(changes)
+    return fields
+
+
+# --- the planar problem's geometry ---------------------------------------------------------
+
+def test_point_in_polygon_matches_matplotlib():
+    """The vectorised even-odd test agrees with matplotlib's Path.contains_points."""
+    rng = np.random.default_rng(1)
+    Q = rng.uniform(0, 1, (20000, 2))
+    ours = points_in_polygons(Q, [DEFAULT_OBSTACLE])
+    ref = Path(DEFAULT_OBSTACLE).contains_points(Q)
+    assert ours.any() and (~ours).any()
+    assert np.array_equal(ours, ref)
+
+
+def test_segment_check_matches_dense_sampling():
+    """The exact segment test agrees with point checks at 1e-4 along random segments."""
+    rng = np.random.default_rng(2)
+    A = rng.uniform(0.3, 0.75, (400, 2))
+    B = A + rng.normal(0, 0.08, (400, 2))
+    exact = segments_free(A, B, [DEFAULT_OBSTACLE])
+    f = np.linspace(0, 1, 4001)
+    pts = A[:, None, :] + f[None, :, None] * (B - A)[:, None, :]
+    sampled = ~points_in_polygons(pts.reshape(-1, 2), [DEFAULT_OBSTACLE]).reshape(400, -1).any(1)
+    assert exact.any() and (~exact).any()
+    assert np.array_equal(exact, sampled)
+
+
+# --- building blocks -----------------------------------------------------------------------
+
+def test_time_index_is_nearest_guide_point(problem):
+    """k(x) is the slot of the nearest guide point (brute-force cross-check)."""
+    X = np.random.default_rng(3).uniform(0, 1, (500, 2))
+    d = np.linalg.norm(X[:, None, :] - problem.guide[None], axis=2)
+    assert np.array_equal(time_index(problem, X), np.argmin(d, axis=1))
+
+
+def test_edge_cost_matches_the_paper_sum(problem):
+    """H_e equals Σ_{t=t1+1..t2} H(x1 + (x2-x1)(t-t1)/(t2-t1), t), and H(x2, t1) when level."""
+    rng = np.random.default_rng(4)
+    X1, X2 = rng.uniform(0, 1, (50, 2)), rng.uniform(0, 1, (50, 2))
+    t1 = rng.integers(0, 60, 50)
+    t2 = t1 + rng.integers(0, 30, 50)
+    t2[:5] = t1[:5]  # level edges
+    ours = edge_cost(problem, X1, X2, t1, t2)
+    for i in range(50):
+        if t2[i] == t1[i]:
+            ref = problem.cost(X2[i:i + 1], t1[i:i + 1])[0]
+        else:
+            ts = np.arange(t1[i] + 1, t2[i] + 1)
+            P = X1[i] + (X2[i] - X1[i]) * ((ts - t1[i]) / (t2[i] - t1[i]))[:, None]
+            ref = problem.cost(P, ts).sum()
+        assert ours[i] == pytest.approx(ref, rel=1e-12)
+    assert np.all(ours > 0)
+
+
+def test_edge_cost_rejects_backward_edges(problem):
+    """An edge backward in time is refused (the graph is directed forward in time)."""
+    with pytest.raises(ValueError, match="t2 < t1"):
+        edge_cost(problem, problem.guide[:1], problem.guide[1:2], [5], [4])
+
+
+def test_expand_path_interpolates_each_edge_at_its_slots():
+    """Executing a node path visits every slot once per edge step; a level edge repeats a slot."""
+    Xn = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 1.0], [3.0, 4.0]])
+    q, t = expand_path(Xn, np.array([0, 3, 3, 5]))
+    assert np.array_equal(t, [0, 1, 2, 3, 3, 4, 5])
+    assert np.allclose(q, [[0, 0], [1, 0], [2, 0], [3, 0], [3, 1], [3, 2.5], [3, 4]])
+
+
+def test_guide_components_split_at_the_obstacle(problem):
+    """The obstacle cuts the guiding path into two components; colliding points are -1."""
+    labels = guide_components(problem)
+    hit = problem.in_collision(problem.guide)
+    assert hit.any()
+    assert np.array_equal(labels < 0, hit)
+    assert sorted(set(labels[labels >= 0])) == [0, 1]
+    assert np.all(np.diff(labels[labels >= 0]) >= 0)
+
+
+def test_mixture_samples_have_the_mixture_moments():
+    """GMM samples have the mixture's mean and covariance (law of total covariance)."""
+    p = planar_problem(obstacles=())
+    wide = PlanningProblem(**with_fields(p, lower=np.full(2, -10.0), upper=np.full(2, 10.0)))
+    S = sample_guide_mixture(wide, 100_000, np.random.default_rng(5), cov_scale=2.0)
+    mean = p.guide.mean(axis=0)
+    cov = 2.0 * p.guide_cov.mean(axis=0) + np.cov(p.guide.T, bias=True)
+    assert np.allclose(S.mean(axis=0), mean, atol=3e-3)
+    assert np.allclose(np.cov(S.T), cov, atol=2e-3)
+    inside = sample_guide_mixture(p, 5000, np.random.default_rng(5), cov_scale=4.0)
+    assert np.all((inside >= 0) & (inside <= 1))
+
+
+def test_neighbour_index_matches_brute_force():
+    """The k-d-tree forest returns the k nearest within r, like a brute-force search."""
+    rng = np.random.default_rng(6)
+    X = rng.uniform(0, 1, (3000, 3))
+    index = NeighbourIndex(3, leaf=64)
+    for lo in range(0, 3000, 257):
+        index.add(X[lo:lo + 257], np.arange(lo, min(lo + 257, 3000)))
+    Q = rng.uniform(0, 1, (40, 3))
+    d, j = index.query(Q, k=7, radius=0.15)
+    D = np.linalg.norm(Q[:, None] - X[None], axis=2)
+    for i in range(40):
+        ref = np.argsort(D[i])[:7]
+        ref = set(ref[D[i, ref] <= 0.15])
+        assert set(j[i][j[i] >= 0]) == ref
+    dn, jn = index.nearest(Q)
+    assert np.array_equal(jn, np.argmin(D, axis=1))
+
+
+# --- planning ------------------------------------------------------------------------------
+
+def test_no_obstacle_returns_the_guiding_path_at_once():
+    """Without an obstacle the first Dijkstra (0 samples) returns the guiding path itself."""
+    p = planar_problem(obstacles=())
+    plan = plan_mcrrm(p, rng=0)
+    assert plan.status == "solved" and plan.samples == 0
+    assert np.array_equal(plan.q, p.guide) and np.array_equal(plan.t, np.arange(p.T))
+    assert plan.cost == pytest.approx(plan_mean(p).cost)
+    assert plan.cost == pytest.approx((p.T - 1) * 0.01)  # the floor: H = 0 on the guide
+
+
+def test_obstacle_plan_is_collision_free_and_well_formed(problem, plan_5k):
+    """Around the obstacle the plan is densely free, runs from start to goal, times monotone."""
+    assert plan_mean(problem).q.shape == (problem.T, 2)
+    assert not densely_free(problem, plan_mean(problem).q)  # negative control: the guide collides
+    plan = plan_5k
+    assert plan.status == "solved"
+    assert np.array_equal(plan.q[0], problem.guide[0])
+    assert np.array_equal(plan.q[-1], problem.guide[-1])
+    assert plan.t[0] == 0 and plan.t[-1] == problem.T - 1
+    assert np.all(np.diff(plan.t) >= 0)
+    assert set(plan.t) == set(range(problem.T))
+    assert densely_free(problem, plan.q)
+
+
+def test_plan_cost_is_its_edge_costs_and_its_trajectory_cost(problem, plan_5k):
+    """The plan's cost equals the sum of its edge costs and Σ_{k>=1} H(q_k, t_k)."""
+    path = plan_5k.path_nodes
+    X, t = plan_5k.nodes[path], plan_5k.node_times[path]
+    assert np.array_equal(plan_5k.node_times, np.concatenate(
+        [np.flatnonzero(guide_components(problem) >= 0),
+         time_index(problem, plan_5k.nodes[(guide_components(problem) >= 0).sum():])]))
+    edges = edge_cost(problem, X[:-1], X[1:], t[:-1], t[1:])
+    assert plan_5k.cost == pytest.approx(edges.sum(), rel=1e-12)
+    assert plan_5k.cost == pytest.approx(trajectory_cost(problem, plan_5k.q, plan_5k.t), rel=1e-12)
+    assert plan_5k.cost > (problem.T - 1) * 0.01  # each of the T-1 slots costs >= the floor
+
+
+def test_anytime_cost_never_increases(problem, plan_2k, plan_5k):
+    """History costs never increase, and the same seed with a larger budget ends no worse."""
+    for plan in (plan_2k, plan_5k):
+        s, c, sec = map(np.array, zip(*plan.history))
+        assert np.all(np.diff(s) > 0) and np.all(np.diff(c) <= 0) and np.all(np.diff(sec) >= 0)
+        assert c[-1] == plan.cost and s[-1] == plan.samples
+    assert plan_5k.cost <= plan_2k.cost
+    # the larger run repeats the smaller one's history, then its roadmap only grows
+    assert [h[:2] for h in plan_2k.history[:-1]] == [h[:2] for h in plan_5k.history
+                                                     if h[0] < 2000]
+    assert min(c for s, c, _ in plan_5k.history if s >= 2000) <= plan_2k.cost
+
+
+def test_mcrrm_converges_toward_the_grid_optimum(problem):
+    """After 5000 samples MC-RRM's cost is within 10% of the lattice optimum (seeds 0-2)."""
+    ref = grid_optimum(problem).cost
+    assert ref > (problem.T - 1) * 0.01  # the detour costs more than the guide's floor
+    for seed in range(3):
+        plan = plan_mcrrm(problem, MCRRMOptions(max_samples=5000), rng=seed)
+        assert abs(plan.cost / ref - 1) <= 0.10, (seed, plan.cost, ref)
+    first = plan_mcrrm(problem, MCRRMOptions(max_samples=300), rng=0)
+    assert first.cost / ref - 1 > 0.10  # negative control: 300 samples are not enough
+
+
+def test_same_seed_same_plan_different_seed_different_roadmap(problem, plan_2k):
+    """The planner is deterministic given the seed, and the seed matters."""
+    again = plan_mcrrm(problem, MCRRMOptions(max_samples=2000), rng=np.random.default_rng(0))
+    other = plan_mcrrm(problem, MCRRMOptions(max_samples=2000), rng=1)
+    assert np.array_equal(again.q, plan_2k.q) and again.cost == plan_2k.cost
+    assert np.array_equal(again.nodes, plan_2k.nodes)
+    assert np.array_equal(again.edges, plan_2k.edges)
+    assert not np.array_equal(other.sample_points, plan_2k.sample_points)
+    assert not np.array_equal(other.nodes, plan_2k.nodes)
+
+
+def test_sequential_variant_also_solves(problem):
+    """With batch_max=1 (strictly sequential RRT steps) the plan is also valid."""
+    plan = plan_mcrrm(problem, MCRRMOptions(max_samples=1500, batch_max=1), rng=0)
+    assert plan.status == "solved" and densely_free(problem, plan.q)
+
+
+def test_snapshots_and_roadmap_fields(problem, plan_5k):
+    """Snapshots are stored at the first batch boundary at or after each requested count."""
+    got = [s.samples for s in plan_5k.snapshots]
+    assert len(got) == 3 and all(0 <= g - want < 64 for g, want in zip(got, (0, 40, 400)))
+    for s in plan_5k.snapshots:
+        assert len(s.sample_points) == s.samples
+        assert s.edges.max() < len(s.nodes) and len(s.component) == len(s.nodes)
+    assert plan_5k.sample_points.shape == (5000, 2)
+    assert np.all(plan_5k.component >= 0)  # every MC-RRM node belongs to a component
+    assert len(plan_5k.snapshots[1].nodes) < len(plan_5k.snapshots[2].nodes) < len(plan_5k.nodes)
+
+
+def test_convergence_window_stops_early(problem):
+    """With a convergence window the planner stops before the budget once the cost settles."""
+    o = MCRRMOptions(max_samples=200_000, converge_window=3000, converge_rtol=0.01)
+    plan = plan_mcrrm(problem, o, rng=0)
+    assert plan.samples < 200_000
+    s, c, _ = map(np.array, zip(*plan.history))
+    old = c[s <= s[-1] - 3000][-1]
+    assert old - c[-1] <= 0.01 * c[-1]
+
+
+def test_seconds_cap_stops_the_planner(problem):
+    """max_seconds ends a run whose sample budget is out of reach, with the best plan so far."""
+    plan = plan_mcrrm(problem, MCRRMOptions(max_samples=10**7, max_seconds=0.5), rng=0)
+    assert plan.samples < 10**7 and plan.seconds >= 0.5
+    assert plan.status == "solved" and plan.history[-1][0] == plan.samples
+
+
+def test_wall_gives_no_solution_not_an_exception():
+    """When a wall blocks everything the planner returns status 'no_solution'."""
+    p = planar_problem(obstacles=[WALL])
+    plan = plan_mcrrm(p, MCRRMOptions(max_samples=1000), rng=0)
+    assert plan.status == "no_solution" and plan.cost == np.inf
+    assert plan.q.shape == (0, 2) and plan.history == [] and plan.samples == 1000
+
+
+# --- bad inputs ----------------------------------------------------------------------------
+
+def test_start_or_goal_in_collision_is_refused(problem):
+    """A start or a goal in collision raises ValueError naming which."""
+    box = lambda c: np.array([[c[0] - .05, c[1] - .05], [c[0] + .05, c[1] - .05],
+                              [c[0] + .05, c[1] + .05], [c[0] - .05, c[1] + .05]])
+    with pytest.raises(ValueError, match="start"):
+        plan_mcrrm(planar_problem(obstacles=[box(problem.guide[0])]), rng=0)
+    with pytest.raises(ValueError, match="goal"):
+        plan_mcrrm(planar_problem(obstacles=[box(problem.guide[-1])]), rng=0)
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(guide=np.zeros((0, 2))), "guide: the guiding path is empty"),
+    (dict(guide=np.zeros((1, 2))), "guide: needs at least 2"),
+    (dict(guide=np.zeros((100, 3))), "guide: expected shape"),
+    (dict(guide_cov=np.zeros((99, 2, 2))), "guide_cov: expected shape"),
+    (dict(upper=np.ones(3)), "upper: expected shape"),
+    (dict(upper=np.zeros(2)), "upper: must exceed lower"),
+    (dict(guide_cov=np.tile(np.diag([1.0, -1.0]), (100, 1, 1))), "guide_cov: slot 0 is not pos"),
+    (dict(guide_cov=np.tile([[1.0, 0.5], [0.0, 1.0]], (100, 1, 1))), "not symmetric"),
+    (dict(cost="H"), "cost: must be callable"),
+])
+def test_bad_problem_fields_are_refused(problem, change, message):
+    """Empty or mis-shaped fields raise ValueError naming the field."""
+    fields = with_fields(problem, **change)
+    with pytest.raises(ValueError, match=message):
+        PlanningProblem(**fields)
+
+
+def test_planar_problem_refuses_bad_arguments():
+    """planar_problem rejects a non-positive floor and a degenerate polygon."""
+    with pytest.raises(ValueError, match="floor"):
+        planar_problem(floor=0.0)
+    with pytest.raises(ValueError, match=r"obstacles\[0\]"):
+        planar_problem(obstacles=[np.zeros((2, 2))])
+
+
+def test_guide_outside_limits_and_bad_cost_are_refused(problem):
+    """A guide point beyond the limits, or a cost that is not positive, raises ValueError."""
+    g = problem.guide.copy()
+    g[7, 0] = 1.5
+    with pytest.raises(ValueError, match="guide: point 7"):
+        PlanningProblem(**with_fields(problem, guide=g))
+    zero = PlanningProblem(**with_fields(problem, cost=lambda Q, t: np.zeros(len(Q))))
+    with pytest.raises(ValueError, match="cost: H"):
+        plan_mcrrm(zero, MCRRMOptions(max_samples=10), rng=0)
+
+
+@pytest.mark.parametrize("field, value", [("d_max", 0.0), ("max_samples", -1),
+                                          ("dijkstra_every", 0), ("batch_max", 0),
+                                          ("cov_scale", -1.0), ("k_factor", 0.0)])
+def test_bad_options_are_refused(field, value):
+    """Out-of-range options raise ValueError naming the option."""
+    with pytest.raises(ValueError, match=field):
+        MCRRMOptions(**{field: value})
+
+
+def test_figure4_has_four_panels(problem, plan_5k):
+    """figure4 draws panels (a)-(d) from a plan's snapshots and refuses a plan without them."""
+    from matplotlib.figure import Figure
+
+    from dgmp.plots import figure4
+    fig = figure4(problem, plan_5k, [DEFAULT_OBSTACLE])
+    assert isinstance(fig, Figure) and len(fig.axes) == 4
+    assert [ax.get_title()[:3] for ax in fig.axes] == ["(a)", "(b)", "(c)", "(d)"]
+    with pytest.raises(ValueError, match="snapshots"):
+        figure4(problem, plan_mcrrm(problem, MCRRMOptions(max_samples=50), rng=0),
+                [DEFAULT_OBSTACLE])
+
+
+def ball_problem(D=6, T=80, radius=0.08):
+    """A D-dimensional problem: straight guide through the unit cube, a ball on its middle."""
+    s = np.linspace(0, 1, T)[:, None]
+    guide = 0.2 + 0.6 * s * np.ones(D)
+    cov = np.tile(np.eye(D) * 0.04 ** 2, (T, 1, 1))
+    prec = np.linalg.inv(cov)
+    centre = np.full(D, 0.5)
+
+    def cost(Q, t):
+        d = Q - guide[t]
+        return np.einsum("ni,nij,nj->n", d, prec[t], d) + 0.01
+
+    def edge_free(A, B):  # exact: distance from the centre to the segment
+        v, w = B - A, centre - A
+        f = np.clip((w * v).sum(1) / np.maximum((v * v).sum(1), 1e-300), 0, 1)
+        return np.linalg.norm(A + f[:, None] * v - centre, axis=1) >= radius
+
+    return PlanningProblem(np.zeros(D), np.ones(D), guide, cov, cost,
+                           lambda Q: np.linalg.norm(Q - centre, axis=1) < radius, edge_free)
+
+
+def test_six_dimensional_problem_is_solved_where_prm_fails():
+    """In 6-D MC-RRM avoids a ball on the guide within 2000 samples; uniform PRM finds nothing."""
+    from dgmp.baselines import PRMOptions, plan_prm
+    p = ball_problem()
+    assert len(set(guide_components(p)) - {-1}) == 2
+    plan = plan_mcrrm(p, MCRRMOptions(max_samples=2000), rng=0)
+    assert plan.status == "solved" and plan.q.shape[1] == 6
+    assert np.array_equal(plan.q[0], p.guide[0]) and np.array_equal(plan.q[-1], p.guide[-1])
+    assert densely_free(p, plan.q) and np.all(np.diff(plan.t) >= 0)
+    assert plan.cost == pytest.approx(trajectory_cost(p, plan.q, plan.t))
+    prm = plan_prm(p, PRMOptions(max_samples=2000), rng=0)
+    assert prm.cost > plan.cost
+
+
+def test_dijkstra_schedule_hits_the_decades():
+    """Dijkstra runs every 100 samples to 1000, then ten times per decade through 1k, 10k, 100k."""
+    from dgmp.mcrrm import dijkstra_schedule
+    s = dijkstra_schedule(100, 100_000)
+    assert list(s[:11]) == list(range(0, 1001, 100))
+    assert {1000, 10_000, 100_000} <= set(s.tolist()) and len(s) == 31
+    assert list(dijkstra_schedule(100, 250)) == [0, 100, 200, 250]
