@@ -4,7 +4,8 @@ root: book/intro
 parts:
   - caption: Chapters
     chapters:
-      - file: notebooks/00_environment
+      - file: notebooks/01_robot_and_tasks
   - caption: Back matter
     chapters:
+      - file: notebooks/00_environment
       - file: book/references

@@ -18,7 +18,10 @@ def figure4(problem, plan, obstacles, snapshot_samples=None) -> Figure:
     problem : dgmp.mcrrm.PlanningProblem
         A 2-D problem (e.g. ``dgmp.planar.planar_problem()``).
     plan : dgmp.mcrrm.Plan
-        An MC-RRM plan made with ``MCRRMOptions(snapshots=(s1, s2, ...))``.
+        An MC-RRM plan made with ``MCRRMOptions(snapshots=(s1, s2, ...))``. Only edges known
+        to be free are drawn: with lazy validation (the default) that is the extension edges
+        and the connection edges some shortest path needed; make the plan with
+        ``lazy=False`` to draw every free edge of the roadmap, as the paper's figure does.
     obstacles : sequence of ndarray, shape (V_i, 2)
         The obstacle polygons, for drawing.
     snapshot_samples : (int, int), optional
@@ -69,7 +72,9 @@ def figure4(problem, plan, obstacles, snapshot_samples=None) -> Figure:
         ax.set_xticks([])
         ax.set_yticks([])
 
-    def roadmap(ax, nodes, edges, component, alpha=0.35, lw=0.4, dots=True):
+    def roadmap(ax, nodes, edges, component, pending, alpha=0.35, lw=0.4, dots=True):
+        if len(pending) == len(edges):
+            edges = edges[~pending]  # never checked: may cross the obstacle
         if len(edges):
             ax.add_collection(LineCollection(nodes[edges], colors=purple, linewidths=lw,
                                              alpha=alpha, zorder=3))
@@ -91,9 +96,549 @@ def figure4(problem, plan, obstacles, snapshot_samples=None) -> Figure:
         frame(ax, f"({letter}) {s} samples: GMM samples and roadmap")
         ax.plot(snap.sample_points[:, 0], snap.sample_points[:, 1], "o", color=yellow,
                 mec="0.4", mew=0.3, ms=3, zorder=5)
-        roadmap(ax, snap.nodes, snap.edges, snap.component)
+        roadmap(ax, snap.nodes, snap.edges, snap.component, snap.pending)
     frame(axes[3], f"(d) lowest-cost path ({plan.samples} samples, cost {plan.cost:.3g})")
-    roadmap(axes[3], plan.nodes, plan.edges, plan.component, alpha=0.05, lw=0.3, dots=False)
+    roadmap(axes[3], plan.nodes, plan.edges, plan.component, plan.pending, alpha=0.05, lw=0.3,
+            dots=False)
     if plan.solved:
         axes[3].plot(plan.q[:, 0], plan.q[:, 1], "-", color=green, lw=2.5, zorder=7)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Chapter 1: the robot, the scenes and the fast collision checker.
+
+_LINK_COLORS = {"torso": "#9aa4b1", "head": "#9aa4b1", "LArm": "#9aa4b1", "RBicep": "#e07b39",
+                "RForeArm": "#d1495b", "r_wrist": "#8a3ab9", "tool": "#1f77b4", "body": "#c8ccd2"}
+
+
+def robot_renders(images, titles=None, ncols=None, width=3.6) -> Figure:
+    """A grid of rendered images (e.g. from :meth:`dgmp.sim.World.render`).
+
+    Parameters
+    ----------
+    images : sequence of ndarray, shape (H, W, 3)
+        RGB images.
+    titles : sequence of str, optional
+        One title per image.
+    ncols : int, optional
+        Number of columns (default: all in one row up to 4).
+    width : float
+        Width of one panel, inches.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    n = len(images)
+    ncols = min(n, 4) if ncols is None else ncols
+    nrows = int(np.ceil(n / ncols))
+    h, w = images[0].shape[:2]
+    fig = Figure(figsize=(width * ncols, width * ncols * h / w / ncols * nrows + 0.35 * nrows),
+                 layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols)).ravel()
+    for i, ax in enumerate(axes):
+        ax.axis("off")
+        if i < n:
+            ax.imshow(images[i])
+            if titles is not None:
+                ax.set_title(titles[i], fontsize=10)
+    return fig
+
+
+def _robot_circles(q, tool):
+    """World centres (S, 3), radii (S,) and link labels of the covering spheres at ``q``."""
+    from dgmp import robot
+
+    kin = robot.fk(q, tool)
+    frame_of = {"head": "torso", "LArm": "torso"}
+    centers, radii, labels = [], [], []
+    for link, (c, r) in robot.collision_spheres(tool).items():
+        T = kin.frame(frame_of.get(link, link))[0]
+        centers.append(c @ T[:3, :3].T + T[:3, 3])
+        radii.append(r)
+        labels += [link] * len(r)
+    for shape in robot.link_shapes(tool)["base_link"]:
+        c, r = robot.covering_spheres(shape, 2e-3)
+        centers.append(c)
+        radii.append(r)
+        labels += ["body"] * len(r)
+    return np.vstack(centers), np.concatenate(radii), np.array(labels)
+
+
+def _draw_circles(ax, xy, radii, labels, alpha=0.55, body_z=0.5, moving_z=5.0):
+    """Draw covering spheres as discs: fixed body parts at ``body_z``, moving links at ``moving_z``."""
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+
+    for is_body, z in ((True, body_z), (False, moving_z)):
+        idx = [i for i, lab in enumerate(labels) if (lab == "body") == is_body]
+        if idx:
+            ax.add_collection(PatchCollection([Circle(xy[i], radii[i]) for i in idx],
+                                              facecolor=[_LINK_COLORS[labels[i]] for i in idx],
+                                              edgecolor="none", alpha=alpha, zorder=z))
+
+
+def _draw_scene_top(ax, scene, robot_q=None, tool="spoon"):
+    """Draw a scene seen from above (x forward is up the page, y left is left)."""
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    from dgmp.scene import CHAIR_HALF_EXTENTS, obstacle_mesh
+
+    def xy(p):                      # world (x, y) -> page (-y, x): the robot faces up
+        p = np.atleast_2d(p)
+        return np.column_stack([-p[:, 1], p[:, 0]])
+
+    t = scene.table
+    (x0, x1), (y0, y1) = t.x_range, t.y_range
+    ax.add_patch(Rectangle((-y1, x0), y1 - y0, x1 - x0, facecolor="#c9a47a", edgecolor="#7a5a3a",
+                           alpha=0.9, zorder=1))
+    chair = scene.landmarks.get("chair")
+    if chair is not None:
+        hx, hy = CHAIR_HALF_EXTENTS[:2]
+        c = chair.position
+        ax.add_patch(Rectangle((-c[1] - hy, c[0] - hx), 2 * hy, 2 * hx, facecolor="#6b4f3a",
+                               alpha=0.6, zorder=0))
+    if robot_q is not None:
+        centers, radii, labels = _robot_circles(robot_q, tool)
+        _draw_circles(ax, xy(centers), radii, labels)
+    colors = {"bowl": "#2f6fd6", "cup": "#d63a3a"}
+    for vessel, pose in scene.vessels():
+        p = xy(pose.position)[0]
+        inner = vessel.profile[3, 0]
+        ax.add_patch(Circle(p, vessel.radius, facecolor=colors[vessel.name], alpha=0.8, zorder=2))
+        ax.add_patch(Circle(p, inner, facecolor="white", alpha=0.5, zorder=3))
+        ax.annotate(vessel.name, p + [0, vessel.radius + 0.012], ha="center", fontsize=8, zorder=5)
+    for ob in scene.obstacles:
+        R, c = ob.pose.rotation, ob.pose.position
+        if ob.shape in ("cylinder", "sphere"):
+            patch = Circle(xy(c)[0], ob.size["radius"])
+        elif ob.shape == "box":
+            e = np.asarray(ob.size["extents"]) / 2
+            corners = np.array([[sx * e[0], sy * e[1], 0] for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+            patch = Polygon(xy(corners @ R.T + c), closed=True)
+        else:
+            from scipy.spatial import ConvexHull
+
+            v = obstacle_mesh(ob).vertices @ R.T + c
+            hull = ConvexHull(v[:, :2])
+            patch = Polygon(xy(v[hull.vertices]), closed=True)
+        patch.set(facecolor="#2e9d3a", alpha=0.85, zorder=4)
+        ax.add_patch(patch)
+        ax.annotate(ob.name, xy(c)[0], ha="center", va="center", fontsize=7, color="white", zorder=6)
+    ax.set_aspect("equal")
+    ax.set_xlim(-y1 - 0.02, -y0 + 0.02)
+    ax.set_ylim(-0.15, x1 + 0.02)
+    ax.set_xlabel("$-y$ (m): robot's right is to the right")
+    ax.set_ylabel("$x$ (m): forward")
+    return xy
+
+
+def scene_top_view(scenes, titles=None, wipe=None, robot_q=None) -> Figure:
+    """Task scenes seen from above: table, chair, robot spheres, bowl, cup and obstacles.
+
+    Parameters
+    ----------
+    scenes : sequence of Scene
+        One panel each.
+    titles : sequence of str, optional
+        Panel titles.
+    wipe : sequence of (ndarray (K, 3) or None), optional
+        A wiping curve per panel (e.g. :func:`dgmp.tasks.wipe_curve`), drawn
+        as a line.
+    robot_q : ndarray, shape (6,), optional
+        Configuration of the robot to draw (default :data:`dgmp.robot.REST_Q`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import robot
+
+    robot_q = robot.REST_Q if robot_q is None else robot_q
+    n = len(scenes)
+    fig = Figure(figsize=(3.6 * n, 3.9), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, n))
+    for i, (ax, sc) in enumerate(zip(axes, scenes)):
+        tool = "spoon" if sc.task == "sugar" else "towel"
+        xy = _draw_scene_top(ax, sc, robot_q, tool)
+        if wipe is not None and wipe[i] is not None:
+            w = xy(wipe[i])
+            ax.plot(w[:, 0], w[:, 1], "-", color="k", lw=1.5, zorder=7)
+            ax.plot(*w[0], "ko", ms=4, zorder=7)
+            ax.annotate("wipe", w[len(w) // 2] + [0.03, 0], fontsize=8, zorder=7)
+        if titles is not None:
+            ax.set_title(titles[i], fontsize=10)
+        if i:
+            ax.set_ylabel("")
+    return fig
+
+
+def collision_model(q, tool="spoon", scene=None) -> Figure:
+    """The robot's covering spheres at ``q`` from the side and from above.
+
+    The right arm and the tool are coloured by link; the torso group (grey)
+    moves with the hip only; the legs (light grey) are fixed.  The tool's
+    tracked points are black dots.
+
+    Parameters
+    ----------
+    q : ndarray, shape (6,)
+        Joint angles, radians.
+    tool : str
+        ``"spoon"`` or ``"towel"``.
+    scene : Scene, optional
+        Drawn from above in the second panel (table, bowl, cup, obstacles).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Rectangle
+
+    from dgmp import robot
+
+    centers, radii, labels = _robot_circles(q, tool)
+    points = robot.tool_points(q, tool)[0]
+    fig = Figure(figsize=(10.0, 4.6), layout="constrained")
+    side, top = fig.subplots(1, 2)
+    _draw_circles(side, centers[:, [0, 2]], radii, labels)
+    side.plot(points[:, 0], points[:, 2], "ko", ms=3, zorder=5)
+    side.axhline(0.0, color="0.3", lw=1)
+    if scene is not None:
+        t = scene.table
+        side.add_patch(Rectangle((t.x_range[0], t.height - t.thickness), t.x_range[1] - t.x_range[0],
+                                 t.thickness, facecolor="#c9a47a", edgecolor="#7a5a3a", zorder=0))
+        vessel_colors = {"bowl": "#2f6fd6", "cup": "#d63a3a"}
+        for vessel, pose in scene.vessels():          # cross-section through the axis
+            r, z = vessel.profile[:, 0], vessel.profile[:, 1]
+            for sign in (1, -1):
+                side.fill(pose.position[0] + sign * r, pose.position[2] + z,
+                          color=vessel_colors[vessel.name], alpha=0.8, zorder=1)
+    side.set_aspect("equal")
+    side.set_xlim(-0.25, 0.45)
+    side.set_ylim(-0.01, 0.5)
+    side.set_xlabel("$x$ (m)")
+    side.set_ylabel("$z$ (m)")
+    side.set_title("side view (from the robot's right)", fontsize=10)
+    if scene is not None:
+        _draw_scene_top(top, scene, q, tool)
+    else:
+        xy = np.column_stack([-centers[:, 1], centers[:, 0]])
+        _draw_circles(top, xy, radii, labels)
+        top.set_aspect("equal")
+        top.set_xlim(-0.35, 0.35)
+        top.set_ylim(-0.15, 0.45)
+    top.plot(-points[:, 1], points[:, 0], "ko", ms=3, zorder=8)
+    top.set_title("top view", fontsize=10)
+    handles = [Line2D([], [], marker="o", ls="", color=_LINK_COLORS[k], label=lab, ms=8)
+               for k, lab in (("RBicep", "upper arm"), ("RForeArm", "forearm"), ("r_wrist", "hand"),
+                              ("tool", tool), ("torso", "torso, head, left arm"), ("body", "legs"))]
+    handles.append(Line2D([], [], marker="o", ls="", color="k", label="tracked points", ms=4))
+    fig.legend(handles=handles, loc="outside right center", fontsize=8)
+    return fig
+
+
+def checker_agreement(ref_contact, fast_contact, ref_clearance=None, fast_clearance=None,
+                      cap: float = 0.05) -> Figure:
+    """The fast checker against PyBullet: contact counts and clearances.
+
+    Parameters
+    ----------
+    ref_contact, fast_contact : ndarray of bool, shape (N,)
+        PyBullet's and the checker's answers on the same configurations.
+    ref_clearance, fast_clearance : ndarray, shape (M,), optional
+        Clearances (metres) of a subset, both capped at ``cap``.
+    cap : float
+        Clearance cap, metres.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    ref_contact, fast_contact = np.asarray(ref_contact, bool), np.asarray(fast_contact, bool)
+    panels = 1 if ref_clearance is None else 2
+    fig = Figure(figsize=(4.8 * panels, 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, panels))
+    counts = {
+        "both free": np.sum(~ref_contact & ~fast_contact),
+        "both contact": np.sum(ref_contact & fast_contact),
+        "false alarm": np.sum(~ref_contact & fast_contact),
+        "missed": np.sum(ref_contact & ~fast_contact),
+    }
+    colors = ["#2e9d3a", "#d1495b", "#f2a900", "#000000"]
+    ax = axes[0]
+    bars = ax.bar(list(counts), list(counts.values()), color=colors)
+    ax.bar_label(bars, fontsize=8)
+    ax.set_ylabel("configurations")
+    fa = counts["false alarm"] / max(np.sum(~ref_contact), 1)
+    ax.set_title(f"{len(ref_contact)} random configurations: false alarms {100 * fa:.1f}% "
+                 f"of the free", fontsize=9)
+    ax.tick_params(axis="x", labelsize=8)
+    if ref_clearance is not None:
+        ax = axes[1]
+        r, f = np.asarray(ref_clearance), np.asarray(fast_clearance)
+        ax.plot([-0.01, cap], [-0.01, cap], "-", color="0.5", lw=1)
+        ax.plot(r, f, ".", ms=3, color="#1f4fd1")
+        ax.set_xlim(-0.01, cap + 0.002)
+        ax.set_ylim(-0.01, cap + 0.002)
+        ax.set_aspect("equal")
+        ax.set_xlabel("PyBullet distance (m)")
+        ax.set_ylabel("checker lower bound (m)")
+        ax.set_title("clearance: the checker stays below the diagonal", fontsize=9)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Chapter 3: learning (features, alignment, statistics), Fig. 3.
+
+_XYZ_COLORS = ("#1f4fd1", "#2e9d3a", "#d62728")   # x blue, y green, z red (Fig. 3's red vertical)
+
+
+def _landmark_block(model, landmark):
+    """Column slice of ``landmark``'s feature block in the model's stacked feature vector."""
+    if landmark not in model.landmarks:
+        raise ValueError(f"landmark: {landmark!r} is not one of the model's {list(model.landmarks)}")
+    return model.blocks[1 + model.landmarks.index(landmark)]
+
+
+def _band(ax, t, mean, sd, color, label, k=2.0):
+    """Mean line and a ±k·sd band."""
+    ax.fill_between(t, mean - k * sd, mean + k * sd, color=color, alpha=0.25, lw=0)
+    ax.plot(t, mean, color=color, lw=1.4, label=label)
+
+
+def figure3(model, landmark=None, point=-1, section=None) -> Figure:
+    """Figure 3: mean and ±2σ band of the joint angles (left) and of the tool point (right).
+
+    The paper's Fig. 3 shows the table-cleaning model: the 6 joint-angle trajectories and the
+    3-D end-effector (towel) trajectory over the aligned time, the vertical coordinate in red,
+    with low variance in the middle (wiping) section.
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        A learned model (``model.cov`` are the unbiased sample covariances, unregularised).
+    landmark : str, optional
+        Frame of the tool trajectory; default ``"table"`` if the model has it (its z is then the
+        height above the table top), else the model's first landmark.
+    point : int
+        Which tracked point (default the last: the towel, or the spoon tip).
+    section : slice, optional
+        Slots to shade on both panels (e.g. the wiping section).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import robot
+
+    if landmark is None:
+        landmark = "table" if "table" in model.landmarks else model.landmarks[0]
+    block = _landmark_block(model, landmark)
+    n_points = len(robot.TOOLS[model.tool].points)
+    p = range(n_points)[point]
+    cols = np.arange(block.start + 3 * p, block.start + 3 * p + 3)
+    k_block = 1 + model.landmarks.index(landmark)
+    t = np.arange(model.T) * model.dt
+    fig = Figure(figsize=(11.0, 4.2), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    sd_q = np.sqrt(np.einsum("tii->ti", model.cov[0]))                    # sqrt diag Σ̂_t^θ
+    colors = [f"C{j}" for j in range(6)]
+    for j, name in enumerate(robot.JOINT_NAMES):
+        _band(left, t, model.joint_mean[:, j], sd_q[:, j], colors[j], name)
+    left.set_xlabel("aligned time (s)")
+    left.set_ylabel("joint angle (rad)")
+    left.set_title(f"joint angles: mean ± 2σ ({len(model.demo_names) or '?'} demonstrations)",
+                   fontsize=10)
+    left.legend(fontsize=7, ncols=2, loc="best")
+    cov = model.cov[k_block]
+    sd_x = np.sqrt(np.einsum("tii->ti", cov))[:, 3 * p: 3 * p + 3]
+    point_name = robot.TOOLS[model.tool].point_names[p]
+    for c, (axis, color) in enumerate(zip("xyz", _XYZ_COLORS)):
+        _band(right, t, model.mean[:, cols[c]], sd_x[:, c], color, f"{axis}")
+    right.axhline(0.0, color="0.6", lw=0.6, ls=":")
+    right.set_xlabel("aligned time (s)")
+    right.set_ylabel(f"{point_name} point in the {landmark} frame (m)")
+    right.set_title(f"{point_name} trajectory: mean ± 2σ, vertical coordinate in red", fontsize=10)
+    right.legend(fontsize=8, loc="best")
+    if section is not None and section.stop > section.start:
+        for ax in (left, right):
+            ax.axvspan(t[section.start], t[section.stop - 1], color="0.85", zorder=0, lw=0)
+    for ax in (left, right):
+        ax.set_xlim(t[0], t[-1])
+    return fig
+
+
+def alignment_figure(demos, model, joints=None, landmark=None, point=-1) -> Figure:
+    """The demonstrations before and after the temporal alignment.
+
+    Top row: as recorded, over each demonstration's own time; bottom row: resampled onto the
+    aligned time slots (the mean in black). Columns: two joint angles and the height (z in
+    ``landmark``'s frame) of a tracked point.
+
+    Parameters
+    ----------
+    demos : sequence of dgmp.demos.Demonstration
+        The demonstrations the model was learned from, in the same order.
+    model : dgmp.model.TaskModel
+        Learned from ``demos`` (must hold ``aligned``).
+    joints : (int, int), optional
+        Joint indices to show; default the two whose mean moves the most.
+    landmark : str, optional
+        Frame of the height; default ``"table"`` if present, else the model's first landmark.
+    point : int
+        Tracked point whose height is shown (default the last: towel or spoon tip).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import features, robot
+
+    if model.aligned is None:
+        raise ValueError("model: has no aligned demonstrations (model.aligned is None)")
+    if len(demos) != len(model.aligned):
+        raise ValueError(f"demos: {len(demos)} demonstrations, the model was learned from "
+                         f"{len(model.aligned)}")
+    if joints is None:
+        span = np.ptp(model.joint_mean, axis=0)
+        joints = tuple(int(j) for j in np.sort(np.argsort(span)[-2:]))
+    if landmark is None:
+        landmark = "table" if "table" in model.landmarks else model.landmarks[0]
+    block = _landmark_block(model, landmark)
+    p = range(len(robot.TOOLS[model.tool].points))[point]
+    zcol = block.start + 3 * p + 2
+    point_name = robot.TOOLS[model.tool].point_names[p]
+    cols = [*joints, zcol]
+    labels = [f"{robot.JOINT_NAMES[j]} (rad)" for j in joints] + \
+             [f"{point_name} height in the {landmark} frame (m)"]
+    t_al = np.arange(model.T) * model.dt
+    fig = Figure(figsize=(12.0, 6.0), layout="constrained")
+    axes = fig.subplots(2, 3, sharey="col")
+    for i, d in enumerate(demos):
+        X = features.motion_features(d.q, d.landmarks, model.landmarks, model.tool)
+        for c, col in enumerate(cols):
+            axes[0, c].plot(d.t - d.t[0], X[:, col], lw=0.9, color=f"C{i % 10}", label=d.name)
+            axes[1, c].plot(t_al, model.aligned[i, :, col], lw=0.9, color=f"C{i % 10}")
+    for c, (col, label) in enumerate(zip(cols, labels)):
+        axes[1, c].plot(t_al, model.mean[:, col], color="k", lw=1.6, ls="--", label="mean")
+        axes[0, c].set_title(label, fontsize=9)
+        axes[1, c].set_xlabel("aligned time (s)")
+        axes[0, c].set_xlabel("recorded time (s)")
+    axes[0, 0].set_ylabel("before alignment")
+    axes[1, 0].set_ylabel("after alignment")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    return fig
+
+
+def alignment_rounds_figure(model, tol=None) -> Figure:
+    """Convergence of the iterative alignment: warp change and DTW cost per round.
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        A learned model (``model.history``: one ``align.RoundRecord`` per round).
+    tol : float, optional
+        The convergence threshold (``LearnOptions.tol``, slots) to draw.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    h = model.history
+    if not h:
+        raise ValueError("model: has no alignment history (model.history is empty)")
+    rounds = np.array([r.round for r in h])
+    mean_change = np.array([r.mean_change for r in h])
+    max_change = np.array([r.max_change for r in h])
+    cost = np.array([r.total_cost for r in h])
+    weighted = np.array([r.metric == "mahalanobis" for r in h])
+    fig = Figure(figsize=(9.5, 3.6), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    later = rounds > 1
+    a.semilogy(rounds[later], mean_change[later], "o-", color="#1f4fd1", label="mean |Δg_i|")
+    a.semilogy(rounds[later], max_change[later], "s--", color="#8a3ab9", label="max |Δg_i|")
+    if tol is not None:
+        a.axhline(tol, color="#d62728", lw=1, ls=":", label=f"tolerance {tol:g} slots")
+    a.set_xlabel("alignment round")
+    a.set_ylabel("change of the warps since the last round (slots)")
+    a.set_xticks(rounds)
+    a.set_xlim(0.5, rounds[-1] + 0.5)
+    a.set_title(f"{model.rounds} rounds, {'converged' if model.converged else 'not converged'}",
+                fontsize=10)
+    a.legend(fontsize=8)
+    b.plot(rounds[weighted], cost[weighted], "o-", color="#2e9d3a")
+    b.set_xlabel("alignment round")
+    b.set_ylabel("total weighted-DTW cost")
+    b.set_xticks(rounds)
+    b.set_xlim(0.5, rounds[-1] + 0.5)
+    b.set_title("cost under each round's own weights\n(round 1: Euclidean, not comparable)",
+                fontsize=9)
+    return fig
+
+
+def spoon_tilt_figure(model, landmark="chair", carry=None) -> Figure:
+    """The spoon's tilt is a low-variance feature while carrying; its height is not.
+
+    (a) the tilt (angle of hand-to-tip from horizontal) of every aligned demonstration;
+    (b) the carrying height (hand point z); (c) the spread across demonstrations, over time, of
+    the tip-minus-hand height (what tilting changes) and of the hand height (what raising
+    changes), both from the model's covariance of the 6-D hand+tip feature in ``landmark``'s
+    frame.
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        A spoon model holding ``aligned``.
+    landmark : str
+        A level landmark (z vertical): default ``"chair"``, the robot-fixed frame.
+    carry : slice, optional
+        Slots of the carry to shade; default the longest run in which every demonstration holds
+        the spoon within 5 degrees of level (:func:`dgmp.features.level_section`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import features
+
+    if model.tool != "spoon":
+        raise ValueError(f"model: spoon_tilt_figure needs a spoon model, got tool {model.tool!r}")
+    if model.aligned is None:
+        raise ValueError("model: has no aligned demonstrations (model.aligned is None)")
+    block = _landmark_block(model, landmark)
+    P = model.aligned[:, :, block]                                      # (N, T, 6) hand, tip
+    tilt = features.spoon_tilt(P)                                       # (N, T) radians
+    if carry is None:
+        carry = features.level_section(tilt, np.deg2rad(5.0))
+    S = model.cov[1 + model.landmarks.index(landmark)]                  # Σ̂_t, (T, 6, 6)
+    u = np.array([0, 0, -1, 0, 0, 1.0])                                 # tip z - hand z
+    sd_dz = np.sqrt(np.einsum("i,tij,j->t", u, S, u))
+    sd_h = np.sqrt(S[:, 2, 2])
+    t = np.arange(model.T) * model.dt
+    fig = Figure(figsize=(13.0, 3.8), layout="constrained")
+    a, b, c = fig.subplots(1, 3)
+    for i in range(len(P)):
+        a.plot(t, np.rad2deg(tilt[i]), lw=0.8, color=f"C{i % 10}")
+        b.plot(t, P[i, :, 2], lw=0.8, color=f"C{i % 10}")
+    a.set_ylabel("spoon tilt (deg, tip up > 0)")
+    a.set_title("(a) tilt of each aligned demonstration", fontsize=10)
+    b.set_ylabel(f"hand height in the {landmark} frame (m)")
+    b.set_title("(b) carrying height of each demonstration", fontsize=10)
+    c.semilogy(t, 1e3 * sd_dz, color="#d62728", label="σ of tip − hand height (tilt)")
+    c.semilogy(t, 1e3 * sd_h, color="#1f4fd1", label="σ of hand height")
+    c.set_ylabel("standard deviation across demonstrations (mm)")
+    c.set_title("(c) spread of tilt vs. height", fontsize=10)
+    c.legend(fontsize=8)
+    for ax in (a, b, c):
+        ax.set_xlabel("aligned time (s)")
+        ax.set_xlim(t[0], t[-1])
+        if carry.stop > carry.start:
+            ax.axvspan(t[carry.start], t[carry.stop - 1], color="0.88", zorder=0, lw=0)
+    if carry.stop > carry.start:
+        c.text(0.5 * (t[carry.start] + t[carry.stop - 1]), c.get_ylim()[1], "carry",
+               ha="center", va="top", fontsize=8, color="0.35")
     return fig

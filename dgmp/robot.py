@@ -1,0 +1,1020 @@
+"""The seated Nao stand-in: kinematic chain, collision geometry, tools, URDF export.
+
+The paper (Sec. 4) runs DGMP on an Aldebaran Nao seated at a table, using six
+degrees of freedom: the hip pitch (leaning the torso) and the five joints of
+the right arm.  This module is that robot as data plus batched numpy
+kinematics; :mod:`dgmp.sim` loads the URDF written by :func:`write_urdf` into
+PyBullet, and :mod:`dgmp.collision` uses :func:`collision_spheres` and
+:func:`link_shapes` for its fast checks.
+
+Conventions
+-----------
+* World frame: x forward (the robot faces +x), y to the robot's left, z up.
+  The origin is on the floor directly below the HipPitch joint.
+* Quaternions are (x, y, z, w), as PyBullet uses them.  Rotations act on
+  column vectors; a frame ``a2b`` maps coordinates in frame a to frame b.
+* Configurations ``q`` are radians in the order of :data:`JOINT_NAMES`.  Every
+  function takes a single configuration of shape (6,) or a batch of shape
+  (N, 6); the result always has the batch axis (a single configuration gives
+  N = 1).
+* Lengths are metres.
+
+Joints (order fixed, later steps rely on it)::
+
+    HipPitch, RShoulderPitch, RShoulderRoll, RElbowYaw, RElbowRoll, RWristYaw
+
+Where the numbers come from
+---------------------------
+* Arm joint offsets, axes and limits: ``nao.urdf`` of the ``qibullet`` package
+  (robot_data/nao.urdf, robot ``NaoH25V50``): RShoulderPitch at
+  (0, -0.098, 0.100) from the torso, axis y, [-2.08567, 2.08567];
+  RShoulderRoll at (0, 0, 0), axis z, [-1.32645, 0.314159]; RElbowYaw at
+  (0.105, -0.015, 0), axis x, [-2.08567, 2.08567]; RElbowRoll at (0, 0, 0),
+  axis z, [0.0349066, 1.54462]; RWristYaw at (0.05595, 0, 0), axis x,
+  [-1.82387, 1.82387]; the hand frame ``r_gripper`` (the RHand joint) at
+  (0.05775, 0, -0.01213).  ``tests/test_robot.py`` parses that file and checks
+  every number.
+* HipPitch: the Nao's two hip-pitch joints sit 0.085 m below the torso origin
+  (LHipYawPitch/RHipYawPitch at (0, +-0.05, -0.085)); here one hip joint with
+  axis +y at (0, 0, -0.085) from the torso tilts the whole upper body, with the
+  limits of the Nao's RHipPitch, [-1.53589, 0.48398].  Positive values lean
+  the torso forward (a right-handed rotation about +y turns the torso's up
+  axis toward +x).
+* Seated legs: thigh 0.100 m (RKneePitch at (0, 0, -0.1)), shin 0.1029 m
+  (RAnklePitch), ankle height 0.04511 m (r_sole); thighs horizontal and shins
+  vertical with the soles on the floor put the hip axis at
+  :data:`HIP_HEIGHT` = 0.1029 + 0.04511 m.
+* Rest poses: the arm values of qibullet's ``Stand`` posture
+  (robot_posture.py), arms hanging beside the body; the right shoulder roll is
+  opened to -0.40 rad so that the tool clears the chair and thigh
+  (:data:`REST_Q`).
+* Link thicknesses, the head, the chair and the tools are our own plausible
+  values for a 58 cm robot (the Nao's meshes are not used): see the constants
+  below.
+
+Tools
+-----
+The tool frame has its origin at the hand point (the Nao's ``r_gripper``).
+The spoon (:data:`SPOON_LENGTH` = 10.8 cm from hand point to tip) is a thin
+handle and a 4.4 x 3.2 cm tray (bottom plate and 8 mm walls, all boxes, so
+simulated sugar grains can rest in it); its tool x axis runs along the handle
+to the tip and z is the tray floor's normal.  The tracked points are the hand
+point and the tip, the paper's 6-D end-effector vector (Sec. 4); the tip lies
+on the tray floor, so the tray is level when both points are at the same height
+(and the tray is not rolled).  The handle leaves the fist 30 degrees off the
+forearm axis (:data:`SPOON_HANDLE_IN_HAND`): a level spoon is then held with
+the forearm raised and the elbow low, the spoon dips into the bowl with the
+forearm near horizontal, and RWristYaw (about the forearm axis) rolls the tray
+to pour.  The towel is a 2.2 cm sphere under the palm; its one tracked point
+is its bottom.
+
+Collision model
+---------------
+Every link carries primitives (capsules, boxes, spheres) that cover its visual
+shape; the URDF uses the same primitives for collision and visuals.  The legs
+and pelvis (``base_link``) and the chair are fixed; the torso, head and left
+arm (links ``torso``, ``head``, ``LArm``) move with HipPitch only; the right
+arm and the tool move.  Contacts that count, here, in :mod:`dgmp.collision`
+and in :mod:`dgmp.sim`, are the link pairs of :data:`SELF_PAIRS` (the right
+arm and tool against the body; not the upper arm against the torso, which
+meet at the shoulder, nor the torso group against the legs, which meet at the
+pelvis) and every moving link against the scene (:func:`env_links`; the towel
+is soft and may touch the table).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "JOINT_NAMES", "LOWER", "UPPER", "REST_Q", "HIP_HEIGHT", "LINK_NAMES",
+    "Sphere", "Capsule", "Box", "Tool", "TOOLS", "Kinematics",
+    "fk", "chain_columns", "tool_points", "tool_points_jacobian", "solve_ik",
+    "collision_spheres", "covering_spheres", "link_shapes", "write_urdf", "urdf_string", "env_links",
+    "MOVING_LINKS", "SELF_PAIRS", "FIXED_TO_TORSO", "SPOON_LENGTH", "TOWEL_RADIUS",
+    "as_batch", "within_limits", "get_tool", "joint_table",
+]
+
+JOINT_NAMES = (
+    "HipPitch", "RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw",
+)
+"""The six joints DGMP plans for (Sec. 4: one hip pitch and five right-arm joints)."""
+
+LOWER = np.array([-1.53589, -2.08567, -1.32645, -2.08567, 0.0349066, -1.82387])
+"""Lower joint limits, radians, shape (6,) (qibullet nao.urdf; HipPitch = RHipPitch)."""
+
+UPPER = np.array([0.48398, 2.08567, 0.314159, 2.08567, 1.54462, 1.82387])
+"""Upper joint limits, radians, shape (6,)."""
+
+THIGH_LENGTH = 0.1       # nao.urdf RKneePitch origin (0, 0, -0.1)
+TIBIA_LENGTH = 0.1029    # nao.urdf RAnklePitch origin (0, 0, -0.1029)
+ANKLE_HEIGHT = 0.04511   # nao.urdf RLeg_effector_fixedjoint origin (0, 0, -0.04511)
+HIP_HEIGHT = TIBIA_LENGTH + ANKLE_HEIGHT
+"""Height of the HipPitch axis above the floor, metres (shins vertical, feet on the floor)."""
+HIP_TO_TORSO = 0.085     # nao.urdf RHipYawPitch origin (0, -0.05, -0.085)
+HIP_Y = 0.05             # lateral offset of each leg (same joint)
+
+# Right arm values of qibullet's "Stand" posture (robot_posture.py).
+_STAND_RIGHT_ARM = (1.44258487, -0.224456757, 1.20227683, 0.417271346, 0.099999994)
+_STAND_LEFT_ARM = (1.4425844, 0.224456817, -1.20227683, -0.417271525, 0.0999999791)
+
+REST_Q = np.array([0.0, _STAND_RIGHT_ARM[0], -0.40, *_STAND_RIGHT_ARM[2:]])
+"""Seated rest pose, radians, shape (6,): torso upright, right arm hanging beside the body.
+
+The arm values of qibullet's ``Stand`` posture with RShoulderRoll opened from
+-0.224 to -0.40 rad, so that the spoon or towel clears the chair and the thigh
+by about 2.5 cm.
+"""
+
+LINK_NAMES = (
+    "hip", "torso", "RShoulder", "RBicep", "RElbow", "RForeArm", "r_wrist", "r_gripper", "tool",
+)
+"""Moving links, in chain order; :func:`fk` returns one frame per link.
+
+``hip`` is the frame of the HipPitch joint (at the hip axis), ``torso`` the
+Nao's torso frame 0.085 m above it, ``r_gripper`` the Nao's hand frame (the
+hand point), ``tool`` the frame of the held tool (origin at the hand point).
+"""
+
+# ---------------------------------------------------------------------------
+# Chain: (link, parent link index (-1 = world-fixed base_link), origin xyz in
+# the parent frame, joint index into JOINT_NAMES or None for a fixed joint,
+# joint axis).  All origins have zero rotation, as in nao.urdf; the tool mount
+# rotation is added per tool.
+_X, _Y, _Z = np.eye(3)
+_CHAIN = (
+    ("hip", -1, (0.0, 0.0, HIP_HEIGHT), 0, _Y),
+    ("torso", 0, (0.0, 0.0, HIP_TO_TORSO), None, None),
+    ("RShoulder", 1, (0.0, -0.098, 0.1), 1, _Y),       # nao.urdf RShoulderPitch
+    ("RBicep", 2, (0.0, 0.0, 0.0), 2, _Z),             # nao.urdf RShoulderRoll
+    ("RElbow", 3, (0.105, -0.015, 0.0), 3, _X),        # nao.urdf RElbowYaw
+    ("RForeArm", 4, (0.0, 0.0, 0.0), 4, _Z),           # nao.urdf RElbowRoll
+    ("r_wrist", 5, (0.05595, 0.0, 0.0), 5, _X),        # nao.urdf RWristYaw
+    ("r_gripper", 6, (0.05775, 0.0, -0.01213), None, None),  # nao.urdf RHand
+    ("tool", 7, (0.0, 0.0, 0.0), None, None),           # rotation: Tool.mount
+)
+_JOINT_LINK = tuple(i for i, c in enumerate(_CHAIN) if c[3] is not None)  # link of joint j
+_JOINT_AXIS = np.array([_CHAIN[i][4] for i in _JOINT_LINK])               # (6, 3) local axes
+_AXIS_INDEX = tuple(int(np.argmax(a)) for a in _JOINT_AXIS)               # 0=x, 1=y, 2=z
+
+# Left arm, fixed in the torso frame (nao.urdf L* joints; rest = Stand posture).
+_LEFT_CHAIN = (
+    ("LShoulder", (0.0, 0.098, 0.1), _Y),
+    ("LBicep", (0.0, 0.0, 0.0), _Z),
+    ("LElbow", (0.105, 0.015, 0.0), _X),
+    ("LForeArm", (0.0, 0.0, 0.0), _Z),
+    ("l_wrist", (0.05595, 0.0, 0.0), _X),
+)
+_L_HAND_OFFSET = (0.05775, 0.0, -0.01231)  # nao.urdf LHand
+
+
+# ---------------------------------------------------------------------------
+# Primitive shapes (in a link frame).
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere in a link frame.
+
+    Parameters
+    ----------
+    center : ndarray, shape (3,)
+        Centre in the link frame, metres.
+    radius : float
+        Radius, metres.
+    rgba : tuple of 4 float
+        Colour used for the URDF visual.
+    """
+
+    center: np.ndarray
+    radius: float
+    rgba: tuple = (0.85, 0.85, 0.85, 1.0)
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule: all points within ``radius`` of the segment from ``a`` to ``b``.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (3,)
+        Segment end points in the link frame, metres.
+    radius : float
+        Radius, metres.
+    rgba : tuple of 4 float
+        Colour used for the URDF visual.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+    rgba: tuple = (0.85, 0.85, 0.85, 1.0)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An oriented box.
+
+    Parameters
+    ----------
+    center : ndarray, shape (3,)
+        Centre in the link frame, metres.
+    half_extents : ndarray, shape (3,)
+        Half side lengths along the box axes, metres.
+    rotation : ndarray, shape (3, 3)
+        Box axes in the link frame (columns); identity for an axis-aligned box.
+    rgba : tuple of 4 float
+        Colour used for the URDF visual.
+    """
+
+    center: np.ndarray
+    half_extents: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    rgba: tuple = (0.85, 0.85, 0.85, 1.0)
+
+
+_WHITE = (0.92, 0.92, 0.90, 1.0)
+_GREY = (0.45, 0.47, 0.50, 1.0)
+_ORANGE = (1.0, 0.42, 0.04, 1.0)
+_STEEL = (0.75, 0.77, 0.80, 1.0)
+_TOWEL = (0.97, 0.97, 0.92, 1.0)
+
+
+def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix (3, 3) about a unit ``axis`` by ``angle`` radians (Rodrigues)."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def _left_arm_frames() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Poses (R, p) in the torso frame of the fixed left arm's links at its rest pose."""
+    frames = {}
+    rot, pos = np.eye(3), np.zeros(3)
+    for (name, origin, axis), angle in zip(_LEFT_CHAIN, _STAND_LEFT_ARM):
+        pos = pos + rot @ np.asarray(origin)
+        rot = rot @ _rot(axis, angle)
+        frames[name] = (rot, pos)
+    rot, pos = frames["l_wrist"]
+    frames["l_gripper"] = (rot, pos + rot @ np.asarray(_L_HAND_OFFSET))
+    return frames
+
+
+def _arm_shapes(side: int) -> dict[str, list]:
+    """Capsules of one arm in its own link frames; ``side`` is -1 (right) or +1 (left)."""
+    s = float(side)
+    return {
+        "Bicep": [Capsule(np.array([0.008, s * 0.002, 0.0]), np.array([0.097, s * 0.014, 0.0]),
+                          0.027, _WHITE)],
+        "ForeArm": [Capsule(np.array([0.0, 0.0, 0.0]), np.array([0.045, 0.0, 0.0]), 0.025, _WHITE)],
+        "wrist": [Capsule(np.array([0.004, 0.0, -0.004]), np.array([0.064, 0.0, -0.014]),
+                          0.023, _GREY)],
+    }
+
+
+def _torso_shapes() -> dict[str, list]:
+    """Torso (with both shoulder joints), head and the fixed left arm, in the torso frame.
+
+    The shoulder spheres are centred on the shoulder-pitch axes, so they do
+    not move with the arm joints and belong to the torso.
+    """
+    torso = [
+        # Two vertical capsules side by side: 0.15 m wide, 0.10 m deep.
+        Capsule(np.array([-0.008, 0.024, -0.01]), np.array([-0.008, 0.024, 0.078]), 0.048, _WHITE),
+        Capsule(np.array([-0.008, -0.024, -0.01]), np.array([-0.008, -0.024, 0.078]), 0.048, _WHITE),
+        Sphere(np.array([0.0, -0.098, 0.1]), 0.030, _ORANGE),   # RShoulderPitch (nao.urdf)
+        Sphere(np.array([0.0, 0.098, 0.1]), 0.030, _ORANGE),    # LShoulderPitch (nao.urdf)
+    ]
+    # HeadYaw joint at (0, 0, 0.1265) from the torso (nao.urdf); head centre above it.
+    head = [Sphere(np.array([0.0, 0.0, 0.1265 + 0.058]), 0.062, _WHITE)]
+    frames = _left_arm_frames()
+    arm = _arm_shapes(+1)
+    left = []
+    for key, link in (("Bicep", "LBicep"), ("ForeArm", "LForeArm"), ("wrist", "l_wrist")):
+        rot, pos = frames[link]
+        left += [_transform_shape(shape, rot, pos) for shape in arm[key]]
+    return {"torso": torso, "head": head, "LArm": left}
+
+
+def _leg_shapes() -> list:
+    """Pelvis, thighs, shins and feet of the seated legs, in the world (base_link) frame."""
+    h = HIP_HEIGHT
+    shapes: list = [Box(np.array([-0.012, 0.0, h + 0.005]), np.array([0.045, 0.072, 0.035]),
+                        np.eye(3), _GREY)]
+    for y in (HIP_Y, -HIP_Y):
+        knee = np.array([THIGH_LENGTH, y, h])
+        shapes += [
+            Capsule(np.array([0.0, y, h]), knee, 0.037, _WHITE),                        # thigh
+            Capsule(knee, knee - np.array([0.0, 0.0, TIBIA_LENGTH]), 0.033, _WHITE),    # shin
+            Box(np.array([THIGH_LENGTH + 0.025, y, 0.018]), np.array([0.075, 0.042, 0.018]),
+                np.eye(3), _WHITE),                                                    # foot
+        ]
+    return shapes
+
+
+def _transform_shape(shape, rot: np.ndarray, pos: np.ndarray):
+    """Express ``shape`` (in frame F) in frame G, given F's pose (rot, pos) in G."""
+    if isinstance(shape, Sphere):
+        return Sphere(rot @ shape.center + pos, shape.radius, shape.rgba)
+    if isinstance(shape, Capsule):
+        return Capsule(rot @ shape.a + pos, rot @ shape.b + pos, shape.radius, shape.rgba)
+    return Box(rot @ shape.center + pos, shape.half_extents, rot @ shape.rotation, shape.rgba)
+
+
+# ---------------------------------------------------------------------------
+# Tools.
+
+@dataclass(frozen=True)
+class Tool:
+    """A tool held rigidly in the right hand.
+
+    Parameters
+    ----------
+    name : str
+        ``"spoon"`` or ``"towel"``.
+    mount : ndarray, shape (3, 3)
+        Rotation of the tool frame in the hand frame ``r_gripper`` (the tool
+        frame's origin is the hand point).
+    points : ndarray, shape (P, 3)
+        Tracked points in the tool frame, metres.
+    point_names : tuple of str
+        Names of the tracked points.
+    shapes : tuple
+        Collision and visual primitives in the tool frame.
+    touches_table : bool
+        True for the towel: its contact with the table top is allowed.
+    """
+
+    name: str
+    mount: np.ndarray
+    points: np.ndarray
+    point_names: tuple
+    shapes: tuple
+    touches_table: bool = False
+
+
+def _frame_from_axes(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Right-handed rotation with first column along ``x`` and third close to ``z``."""
+    x = np.asarray(x, float) / np.linalg.norm(x)
+    y = np.cross(z, x)
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+# Spoon: a handle and a shallow tray (bottom plate plus low walls, all boxes)
+# so that simulated sugar grains can rest in it.  Tool frame: origin at the
+# hand point, x along the handle toward the tip, z the tray's up normal.  The
+# tip is the front end of the tray at the level of the tray's floor, so the
+# spoon is level (tray floor horizontal) when the hand point and the tip are at
+# the same height.
+SPOON_LENGTH = 0.108   # hand point to tip, metres
+_TRAY_X0, _TRAY_HALF_W, _WALL_H, _WALL_T, _PLATE_T = 0.064, 0.016, 0.008, 0.002, 0.002
+_tray_cx = 0.5 * (_TRAY_X0 + SPOON_LENGTH)
+_tray_hx = 0.5 * (SPOON_LENGTH - _TRAY_X0)
+_wall_cz = 0.5 * (_WALL_H - _PLATE_T)
+_wall_hz = 0.5 * (_WALL_H + _PLATE_T)
+_SPOON_SHAPES = (
+    Box(np.array([0.026, 0.0, 0.0015]), np.array([0.040, 0.004, 0.0015]), np.eye(3), _STEEL),
+    Box(np.array([_tray_cx, 0.0, -0.5 * _PLATE_T]), np.array([_tray_hx, _TRAY_HALF_W, 0.5 * _PLATE_T]),
+        np.eye(3), _STEEL),
+    Box(np.array([_TRAY_X0 + 0.5 * _WALL_T, 0.0, _wall_cz]),
+        np.array([0.5 * _WALL_T, _TRAY_HALF_W, _wall_hz]), np.eye(3), _STEEL),
+    Box(np.array([SPOON_LENGTH - 0.5 * _WALL_T, 0.0, _wall_cz]),
+        np.array([0.5 * _WALL_T, _TRAY_HALF_W, _wall_hz]), np.eye(3), _STEEL),
+    Box(np.array([_tray_cx, _TRAY_HALF_W - 0.5 * _WALL_T, _wall_cz]),
+        np.array([_tray_hx, 0.5 * _WALL_T, _wall_hz]), np.eye(3), _STEEL),
+    Box(np.array([_tray_cx, -_TRAY_HALF_W + 0.5 * _WALL_T, _wall_cz]),
+        np.array([_tray_hx, 0.5 * _WALL_T, _wall_hz]), np.eye(3), _STEEL),
+)
+# Mount: the handle leaves the fist 30 degrees off the forearm axis (hand x),
+# tilted toward the hand's -y/-z side; the tray opens toward the hand's +y/+z
+# side.  Then a level spoon over the table is held with the forearm raised
+# about 30 degrees and the elbow low, the tip dips into the bowl with the
+# forearm near horizontal, and turning the wrist (RWristYaw, about the forearm
+# axis) rolls the tray to pour.  tests/test_scene.py checks all three by
+# inverse kinematics.
+SPOON_TILT = np.radians(30.0)
+_tilt_dir = -np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
+SPOON_HANDLE_IN_HAND = np.cos(SPOON_TILT) * _X + np.sin(SPOON_TILT) * _tilt_dir
+"""Unit handle direction (hand point toward tip) in the hand frame r_gripper."""
+SPOON_NORMAL_IN_HAND = np.sin(SPOON_TILT) * _X - np.cos(SPOON_TILT) * _tilt_dir
+"""Unit normal of the tray floor (pointing out of the tray) in the hand frame."""
+
+# Towel: a clump (sphere) under the palm; the tracked point is its bottom.
+# The Nao's hand frame has the palm toward -z (the hand point sits 12 mm below
+# the wrist axis), so the towel hangs along -z of the hand frame.
+TOWEL_RADIUS = 0.022
+_TOWEL_CENTER = np.array([0.0, 0.0, -0.030])
+
+TOOLS = {
+    "spoon": Tool(
+        "spoon", _frame_from_axes(SPOON_HANDLE_IN_HAND, SPOON_NORMAL_IN_HAND),
+        np.array([[0.0, 0.0, 0.0], [SPOON_LENGTH, 0.0, 0.0]]), ("hand", "tip"), _SPOON_SHAPES),
+    "towel": Tool(
+        "towel", np.eye(3),
+        np.array([_TOWEL_CENTER - [0.0, 0.0, TOWEL_RADIUS]]), ("towel",),
+        (Sphere(_TOWEL_CENTER, TOWEL_RADIUS, _TOWEL),), touches_table=True),
+}
+"""The two tools: ``"spoon"`` (P = 2: hand point, spoon tip) and ``"towel"`` (P = 1)."""
+
+
+def get_tool(tool) -> Tool:
+    """Return the :class:`Tool` for a name or a Tool."""
+    if isinstance(tool, Tool):
+        return tool
+    if tool not in TOOLS:
+        raise ValueError(f"tool: expected one of {sorted(TOOLS)}, got {tool!r}")
+    return TOOLS[tool]
+
+
+def link_shapes(tool="spoon") -> dict[str, list]:
+    """Collision/visual primitives of every link that has any, in that link's frame.
+
+    Parameters
+    ----------
+    tool : str or Tool
+        The held tool.
+
+    Returns
+    -------
+    dict
+        Keys ``base_link`` (fixed legs and pelvis, world frame), ``torso``,
+        ``head`` and ``LArm`` (all three in the torso frame: head and left arm
+        are fixed to the torso), ``RBicep``, ``RForeArm``, ``r_wrist`` and
+        ``tool``, each a list of :class:`Sphere`, :class:`Capsule` and
+        :class:`Box`.
+    """
+    arm = _arm_shapes(-1)
+    return {
+        "base_link": _leg_shapes(),
+        **_torso_shapes(),
+        "RBicep": arm["Bicep"],
+        "RForeArm": arm["ForeArm"],
+        "r_wrist": arm["wrist"],
+        "tool": list(get_tool(tool).shapes),
+    }
+
+
+FIXED_TO_TORSO = ("head", "LArm")
+"""Links rigidly attached to the torso (frames equal to the torso frame)."""
+
+MOVING_LINKS = ("torso", "head", "LArm", "RBicep", "RForeArm", "r_wrist", "tool")
+"""Links with collision geometry that move (with HipPitch and the arm)."""
+
+SELF_PAIRS = tuple(
+    [(a, b) for a in ("RForeArm", "r_wrist", "tool") for b in ("base_link", "torso", "head", "LArm")]
+    + [("RBicep", b) for b in ("base_link", "head", "LArm")]
+    + [("tool", "RBicep")]
+)
+"""Self-collision link pairs that count: the right arm and tool against the body.
+
+Not counted: neighbours along the arm, the upper arm against the torso (they
+meet at the shoulder), and the torso group against the legs (they meet at the
+pelvis; the Nao's hip limits keep them apart).
+"""
+
+
+def env_links(tool="spoon") -> dict[str, tuple[str, ...]]:
+    """Moving links checked against each kind of scene object.
+
+    Parameters
+    ----------
+    tool : str or Tool
+        The held tool; the towel may touch the table.
+
+    Returns
+    -------
+    dict
+        ``{"table": links, "other": links}``: ``other`` covers the floor,
+        chair, bowl, cup and obstacles.
+    """
+    tool = get_tool(tool)
+    table = tuple(l for l in MOVING_LINKS if not (l == "tool" and tool.touches_table))
+    return {"table": table, "other": MOVING_LINKS}
+
+
+# ---------------------------------------------------------------------------
+# Batched kinematics.
+
+def as_batch(Q) -> np.ndarray:
+    """Return configurations as a float array of shape (N, 6).
+
+    Parameters
+    ----------
+    Q : array_like, shape (6,) or (N, 6)
+        Joint angles, radians.
+
+    Raises
+    ------
+    ValueError
+        If the last axis is not of length 6 or values are not finite.
+    """
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim == 1:
+        Q = Q[None, :]
+    if Q.ndim != 2 or Q.shape[1] != len(JOINT_NAMES):
+        raise ValueError(f"Q: expected shape (6,) or (N, 6), got {Q.shape}")
+    if not np.all(np.isfinite(Q)):
+        raise ValueError("Q: contains NaN or infinite values")
+    return Q
+
+
+def joint_table() -> dict[str, list]:
+    """The six joints as table columns (for display).
+
+    Returns
+    -------
+    dict
+        ``joint``, ``parent link``, ``offset (m)`` (joint origin in the parent
+        frame), ``axis``, ``lower (rad)``, ``upper (rad)``, ``lower (deg)``,
+        ``upper (deg)``, one entry per joint of :data:`JOINT_NAMES`.
+    """
+    rows = {k: [] for k in ("joint", "parent link", "offset (m)", "axis", "lower (rad)", "upper (rad)",
+                            "lower (deg)", "upper (deg)")}
+    for j, name in enumerate(JOINT_NAMES):
+        link = _CHAIN[_JOINT_LINK[j]]
+        parent = "base_link" if link[1] < 0 else LINK_NAMES[link[1]]
+        rows["joint"].append(name)
+        rows["parent link"].append(parent)
+        rows["offset (m)"].append(tuple(float(v) for v in link[2]))
+        rows["axis"].append("xyz"[_AXIS_INDEX[j]])
+        rows["lower (rad)"].append(float(LOWER[j]))
+        rows["upper (rad)"].append(float(UPPER[j]))
+        rows["lower (deg)"].append(round(float(np.degrees(LOWER[j])), 1))
+        rows["upper (deg)"].append(round(float(np.degrees(UPPER[j])), 1))
+    return rows
+
+
+def within_limits(Q, tol: float = 1e-9) -> np.ndarray:
+    """Whether each configuration lies within the joint limits.
+
+    Parameters
+    ----------
+    Q : array_like, shape (N, 6) or (6,)
+        Joint angles, radians.
+    tol : float
+        Allowed excess, radians.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+    """
+    Q = as_batch(Q)
+    return np.all((Q >= LOWER - tol) & (Q <= UPPER + tol), axis=1)
+
+
+_PLANE = ((1, 2), (2, 0), (0, 1))   # the pair of axes a rotation about x, y, z mixes
+
+
+def chain_columns(Q: np.ndarray, mount: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Link frames in structure-of-arrays form, for speed.
+
+    Parameters
+    ----------
+    Q : ndarray, shape (N, 6)
+        Joint angles, radians.
+    mount : ndarray, shape (3, 3)
+        Tool mount rotation in the hand frame.
+
+    Returns
+    -------
+    list of (C, p), one per link of :data:`LINK_NAMES`
+        ``C`` of shape (3, 3, N): ``C[j]`` is the j-th column (x, y or z axis
+        of the link frame) as a (3, N) array; ``p`` of shape (3, N) the
+        origin; both in the world frame.
+    """
+    n = Q.shape[0]
+    cos, sin = np.cos(Q).T, np.sin(Q).T                  # (6, N)
+    out = []
+    for _, parent, origin, joint, _ in _CHAIN:
+        if parent < 0:
+            C = np.zeros((3, 3, n))
+            C[0, 0] = C[1, 1] = C[2, 2] = 1.0
+            p = np.zeros((3, n))
+        else:
+            C, p = out[parent]
+            C = C.copy()
+        p = p + sum(C[j] * origin[j] for j in range(3) if origin[j] != 0.0) if any(origin) else p.copy()
+        if joint is not None:
+            i, k = _PLANE[_AXIS_INDEX[joint]]
+            c, s = cos[joint], sin[joint]
+            ci, ck = C[i], C[k]
+            C[i], C[k] = ci * c + ck * s, ck * c - ci * s
+        out.append((C, p))
+    C, p = out[-1]
+    out[-1] = (np.stack([sum(C[i] * mount[i, j] for i in range(3)) for j in range(3)]), p)
+    return out
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Result of :func:`fk`.
+
+    Attributes
+    ----------
+    frames : ndarray, shape (N, L, 4, 4)
+        Link-to-world transforms of :data:`LINK_NAMES` (L = 9).
+    points : ndarray, shape (N, P, 3)
+        The tool's tracked points in the world frame, metres.
+    """
+
+    frames: np.ndarray
+    points: np.ndarray
+
+    def frame(self, name: str) -> np.ndarray:
+        """Link-to-world transforms (N, 4, 4) of the link ``name``."""
+        return self.frames[:, LINK_NAMES.index(name)]
+
+
+def fk(Q, tool="spoon") -> Kinematics:
+    """Batched forward kinematics of the seated robot.
+
+    Parameters
+    ----------
+    Q : array_like, shape (N, 6) or (6,)
+        Joint angles, radians, in the order of :data:`JOINT_NAMES`.
+    tool : str or Tool
+        The held tool (sets the ``tool`` frame and the tracked points).
+
+    Returns
+    -------
+    Kinematics
+        ``frames`` (N, 9, 4, 4) link-to-world transforms and ``points``
+        (N, P, 3) tracked tool points in the world frame.
+    """
+    Q = as_batch(Q)
+    tool = get_tool(tool)
+    n = Q.shape[0]
+    cols = chain_columns(Q, tool.mount)
+    frames = np.zeros((n, len(cols), 4, 4))
+    frames[:, :, 3, 3] = 1.0
+    for i, (C, p) in enumerate(cols):
+        frames[:, i, :3, :3] = C.transpose(2, 1, 0)
+        frames[:, i, :3, 3] = p.T
+    C, p = cols[-1]
+    # points[n, k, i] = sum_j C[j, i, n] * points_tool[k, j] + p[i, n]
+    points = np.einsum("jin,kj->nki", C, tool.points) + p.T[:, None, :]
+    return Kinematics(frames, points)
+
+
+def tool_points(Q, tool="spoon") -> np.ndarray:
+    """Tracked tool points in the world frame.
+
+    Parameters
+    ----------
+    Q : array_like, shape (N, 6) or (6,)
+        Joint angles, radians.
+    tool : str or Tool
+        ``"spoon"`` (hand point, spoon tip) or ``"towel"`` (towel bottom).
+
+    Returns
+    -------
+    ndarray, shape (N, P, 3)
+        Positions, metres.
+    """
+    return fk(Q, tool).points
+
+
+def _joint_axes(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World joint axes (N, 6, 3) and joint positions (N, 6, 3) from link frames."""
+    links = np.asarray(_JOINT_LINK)
+    F = frames[:, links]                               # (N, 6, 4, 4)
+    axes = np.einsum("njab,jb->nja", F[:, :, :3, :3], _JOINT_AXIS)
+    return axes, F[:, :, :3, 3]
+
+
+def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
+    """Analytic Jacobian of the tracked tool points with respect to the joints.
+
+    For revolute joint j with world axis a_j through o_j, a point p moves as
+    dp/dq_j = a_j x (p - o_j); every tracked point is downstream of all six
+    joints.
+
+    Parameters
+    ----------
+    Q : array_like, shape (N, 6) or (6,)
+        Joint angles, radians.
+    tool : str or Tool
+        The held tool.
+
+    Returns
+    -------
+    ndarray, shape (N, 3P, 6)
+        Rows ordered point by point (x, y, z of point 0, then point 1, ...),
+        metres per radian.
+    """
+    kin = fk(Q, tool)
+    axes, origins = _joint_axes(kin.frames)
+    lever = kin.points[:, :, None, :] - origins[:, None, :, :]          # (N, P, 6, 3)
+    J = np.cross(axes[:, None, :, :], lever)                              # (N, P, 6, 3)
+    n, p = kin.points.shape[:2]
+    return J.transpose(0, 1, 3, 2).reshape(n, 3 * p, 6)
+
+
+def solve_ik(targets, tool="spoon", q0=None, *, up=None, up_weight: float = 0.05,
+             weights=None, iters: int = 200, damping: float = 1e-3, tol: float = 1e-5,
+             rest_weight: float = 0.0, q_rest=None, polish: int = 30):
+    """Batched damped-least-squares inverse kinematics for the tracked points.
+
+    Minimises sum_k w_k |p_k(q) - target_k|^2 (+ up_weight^2 |z_tool(q) - up|^2
+    when ``up`` is given) inside the joint limits, by Levenberg-Marquardt steps
+    projected onto the limits.  ``rest_weight`` adds a small pull toward
+    ``q_rest`` so that the redundant hip/elbow settle on natural postures; the
+    pull is then dropped for ``polish`` more iterations so that the targets
+    are met exactly (the minimal-norm steps keep the chosen posture).
+
+    Parameters
+    ----------
+    targets : array_like, shape (N, P, 3) or (P, 3)
+        Target positions of the tracked points, metres.
+    tool : str or Tool
+        The held tool.
+    q0 : array_like, shape (N, 6) or (6,), optional
+        Initial configurations (default :data:`REST_Q`).
+    up : array_like, shape (N, 3) or (3,), optional
+        Desired world direction of the tool's z axis (tray normal / palm up).
+    up_weight : float
+        Weight of the ``up`` residual, metres per unit vector difference.
+    weights : array_like, shape (P,), optional
+        Per-point weights (default 1).
+    iters : int
+        Maximum iterations.
+    damping : float
+        Levenberg-Marquardt damping, metres squared.
+    tol : float
+        Stop when every residual norm is below ``tol`` metres.
+    rest_weight : float or array_like, shape (6,)
+        Weight of the residual q - q_rest, metres per radian (per joint when
+        an array).
+    q_rest : array_like, shape (6,), optional
+        Posture the rest term pulls toward (default :data:`REST_Q`).
+    polish : int
+        Iterations without the rest term at the end (when it is used).
+
+    Returns
+    -------
+    Q : ndarray, shape (N, 6)
+        Solutions within the joint limits, radians.
+    error : ndarray, shape (N,)
+        Largest distance of a tracked point from its target, metres.
+    """
+    tool = get_tool(tool)
+    targets = np.asarray(targets, float)
+    if targets.ndim == 2:
+        targets = targets[None]
+    n, p = targets.shape[0], targets.shape[1]
+    if p != len(tool.points):
+        raise ValueError(f"targets: tool {tool.name!r} has {len(tool.points)} points, got {p}")
+    Q = as_batch(REST_Q if q0 is None else q0).copy()
+    if Q.shape[0] == 1 and n > 1:
+        Q = np.repeat(Q, n, axis=0)
+    Q = np.clip(Q, LOWER, UPPER)
+    w = np.ones(p) if weights is None else np.asarray(weights, float)
+    w3 = np.repeat(np.sqrt(w), 3)
+    q_rest = REST_Q if q_rest is None else np.asarray(q_rest, float)
+    rest_w = np.broadcast_to(np.asarray(rest_weight, float), (6,))
+    up_t = None if up is None else np.broadcast_to(np.asarray(up, float), (n, 3))
+    use_rest = bool(np.any(rest_w > 0))
+    for it in range(iters + (polish if use_rest else 0)):
+        kin = fk(Q, tool)
+        res = (kin.points - targets).reshape(n, 3 * p) * w3
+        J = tool_points_jacobian(Q, tool) * w3[None, :, None]
+        if up_t is not None:
+            z = kin.frames[:, -1, :3, 2]
+            axes, _ = _joint_axes(kin.frames)
+            Jz = np.cross(axes, z[:, None, :]).transpose(0, 2, 1)        # (N, 3, 6)
+            res = np.concatenate([res, up_weight * (z - up_t)], axis=1)
+            J = np.concatenate([J, up_weight * Jz], axis=1)
+        if use_rest and it < iters:
+            res = np.concatenate([res, rest_w * (Q - q_rest)], axis=1)
+            J = np.concatenate([J, np.broadcast_to(np.diag(rest_w), (n, 6, 6))], axis=1)
+        elif not use_rest:
+            point_err = np.linalg.norm((kin.points - targets), axis=2).max(axis=1)
+            if np.all(point_err < tol):
+                break
+        JtJ = J.transpose(0, 2, 1) @ J + damping * np.eye(6)
+        step = np.linalg.solve(JtJ, -(J.transpose(0, 2, 1) @ res[:, :, None]))[:, :, 0]
+        Q = np.clip(Q + step, LOWER, UPPER)
+    err = np.linalg.norm(fk(Q, tool).points - targets, axis=2).max(axis=1)
+    return Q, err
+
+
+# ---------------------------------------------------------------------------
+# Covering spheres for the fast checker.
+
+def _cover_capsule(c: Capsule, overshoot: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres covering a capsule: radius r + overshoot, centres on the segment.
+
+    Centres spaced s = 2 sqrt(R^2 - r^2) apart cover every point within r of
+    the segment (a point at lateral distance <= r and axial offset <= s/2 from
+    a centre is within R of it).
+    """
+    R = c.radius + overshoot
+    spacing = 2.0 * np.sqrt(R * R - c.radius * c.radius)
+    length = np.linalg.norm(c.b - c.a)
+    k = max(int(np.ceil(length / spacing)), 1) + 1
+    t = np.linspace(0.0, 1.0, k)[:, None]
+    return c.a + t * (c.b - c.a), np.full(k, R)
+
+
+def _cover_box(b: Box, counts: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres circumscribing a grid of ``counts`` cells that tile a box."""
+    cells = [(np.arange(k) + 0.5) / k * 2.0 - 1.0 for k in counts]
+    grid = np.stack(np.meshgrid(*cells, indexing="ij"), axis=-1).reshape(-1, 3)
+    local = grid * b.half_extents
+    R = np.linalg.norm(b.half_extents / np.asarray(counts))
+    return local @ b.rotation.T + b.center, np.full(len(local), R)
+
+
+def covering_spheres(shape, overshoot: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres covering one primitive.
+
+    Parameters
+    ----------
+    shape : Sphere, Capsule or Box
+    overshoot : float
+        How far a capsule's covering may extend beyond it, metres (boxes get
+        a grid whose spheres extend at most about that far past the thinnest
+        axis).
+
+    Returns
+    -------
+    centres : ndarray, shape (S, 3)
+        In the shape's frame, metres.
+    radii : ndarray, shape (S,)
+        Metres.
+    """
+    if isinstance(shape, Sphere):
+        return shape.center[None, :], np.array([shape.radius])
+    if isinstance(shape, Capsule):
+        return _cover_capsule(shape, overshoot)
+    # Box: split each axis into cells no longer than needed for the overshoot.
+    h = np.asarray(shape.half_extents)
+    counts = [1, 1, 1]
+    while np.linalg.norm(h / counts) - h.min() / counts[int(np.argmin(h))] > overshoot:
+        i = int(np.argmax(h / counts))
+        counts[i] += 1
+    return _cover_box(shape, tuple(counts))
+
+
+# The spoon is covered by hand-tuned grids: the handle by a row of spheres, the
+# whole tray (plate and walls) by one 4 x 3 grid of its bounding box.
+def _spoon_cover() -> tuple[np.ndarray, np.ndarray]:
+    handle = _cover_box(_SPOON_SHAPES[0], (11, 1, 1))
+    tray = Box(np.array([_tray_cx, 0.0, _wall_cz]), np.array([_tray_hx, _TRAY_HALF_W, _wall_hz]))
+    tray_c, tray_r = _cover_box(tray, (4, 3, 1))
+    return np.vstack([handle[0], tray_c]), np.concatenate([handle[1], tray_r])
+
+
+def collision_spheres(tool="spoon", overshoot: float = 1e-3) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Spheres covering every moving link, for :mod:`dgmp.collision`.
+
+    Each capsule is covered by spheres of radius r + ``overshoot`` along its
+    axis; spheres are kept as they are; boxes by circumscribed spheres of a
+    grid of cells.  The union of a link's spheres contains the link's
+    primitives, so a distance computed from the spheres is a lower bound of
+    the distance PyBullet computes for the primitives.
+
+    Parameters
+    ----------
+    tool : str or Tool
+        The held tool.
+    overshoot : float
+        Largest distance a capsule's covering extends beyond it, metres.
+
+    Returns
+    -------
+    dict
+        ``{link name: (centres (S, 3) in the link frame, radii (S,))}`` for
+        every link of :data:`MOVING_LINKS`; ``head`` and ``LArm`` are in the
+        torso frame.
+    """
+    tool = get_tool(tool)
+    shapes = link_shapes(tool)
+    out = {}
+    for link in MOVING_LINKS:
+        if link == "tool" and tool.name == "spoon":
+            out[link] = _spoon_cover()
+            continue
+        parts = [covering_spheres(s, overshoot) for s in shapes[link]]
+        out[link] = (np.vstack([c for c, _ in parts]), np.concatenate([r for _, r in parts]))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# URDF export.
+
+def _rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll-pitch-yaw (fixed axes x, y, z) of a rotation matrix: R = Rz(y) Ry(p) Rx(r)."""
+    pitch = np.arcsin(-np.clip(R[2, 0], -1.0, 1.0))
+    if abs(R[2, 0]) < 1.0 - 1e-12:
+        roll = np.arctan2(R[2, 1], R[2, 2])
+        yaw = np.arctan2(R[1, 0], R[0, 0])
+    else:
+        roll = np.arctan2(-R[1, 2], R[1, 1])
+        yaw = 0.0
+    return float(roll), float(pitch), float(yaw)
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{float(x):.9g}" for x in np.atleast_1d(v))
+
+
+def _shape_xml(shape) -> tuple[str, str]:
+    """(origin xml, geometry xml) of a primitive in its link frame."""
+    if isinstance(shape, Sphere):
+        return f'<origin xyz="{_fmt(shape.center)}" rpy="0 0 0"/>', \
+            f'<sphere radius="{shape.radius:.9g}"/>'
+    if isinstance(shape, Capsule):
+        axis = shape.b - shape.a
+        length = float(np.linalg.norm(axis))
+        z = axis / length
+        helper = _X if abs(z[0]) < 0.9 else _Y
+        x = np.cross(helper, z)
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(z, x), z])
+        mid = 0.5 * (shape.a + shape.b)
+        return f'<origin xyz="{_fmt(mid)}" rpy="{_fmt(_rpy(R))}"/>', \
+            f'<capsule radius="{shape.radius:.9g}" length="{length:.9g}"/>'
+    return f'<origin xyz="{_fmt(shape.center)}" rpy="{_fmt(_rpy(shape.rotation))}"/>', \
+        f'<box size="{_fmt(2.0 * np.asarray(shape.half_extents))}"/>'
+
+
+def _link_xml(name: str, shapes: list, mass: float) -> str:
+    """One URDF <link> with visuals and collisions from ``shapes``."""
+    lines = [f'  <link name="{name}">',
+             f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mass:.9g}"/>'
+             f'<inertia ixx="{1e-4 * mass:.3g}" ixy="0" ixz="0" iyy="{1e-4 * mass:.3g}" iyz="0" '
+             f'izz="{1e-4 * mass:.3g}"/></inertial>']
+    for k, shape in enumerate(shapes):
+        origin, geom = _shape_xml(shape)
+        lines.append(f'    <visual>{origin}<geometry>{geom}</geometry>'
+                     f'<material name="{name}_{k}"><color rgba="{_fmt(shape.rgba)}"/></material></visual>')
+        lines.append(f'    <collision>{origin}<geometry>{geom}</geometry></collision>')
+    lines.append("  </link>")
+    return "\n".join(lines)
+
+
+# Masses, kg (nao.urdf link masses, rounded; the tool masses are ours).
+_MASSES = {"base_link": 0.0, "hip": 0.01, "torso": 1.05, "head": 0.68, "LArm": 0.58,
+           "RShoulder": 0.093, "RBicep": 0.158,
+           "RElbow": 0.065, "RForeArm": 0.078, "r_wrist": 0.185, "r_gripper": 0.01, "tool": 0.02}
+
+
+def urdf_string(tool="spoon") -> str:
+    """The URDF text of the seated robot holding ``tool`` (see :func:`write_urdf`)."""
+    tool = get_tool(tool)
+    shapes = link_shapes(tool)
+    parts = ['<?xml version="1.0"?>', f'<robot name="seated_nao_{tool.name}">',
+             _link_xml("base_link", shapes["base_link"], _MASSES["base_link"])]
+    for i, (name, parent, origin, joint, axis) in enumerate(_CHAIN):
+        parent_name = "base_link" if parent < 0 else LINK_NAMES[parent]
+        rpy = _rpy(tool.mount) if name == "tool" else (0.0, 0.0, 0.0)
+        if joint is None:
+            parts.append(f'  <joint name="{name}_fixed" type="fixed"><parent link="{parent_name}"/>'
+                         f'<child link="{name}"/><origin xyz="{_fmt(origin)}" rpy="{_fmt(rpy)}"/></joint>')
+        else:
+            parts.append(
+                f'  <joint name="{JOINT_NAMES[joint]}" type="revolute"><parent link="{parent_name}"/>'
+                f'<child link="{name}"/><origin xyz="{_fmt(origin)}" rpy="0 0 0"/>'
+                f'<axis xyz="{_fmt(axis)}"/><limit lower="{LOWER[joint]:.9g}" upper="{UPPER[joint]:.9g}" '
+                f'effort="2.0" velocity="8.0"/><dynamics damping="0.1"/></joint>')
+        parts.append(_link_xml(name, shapes.get(name, []), _MASSES[name]))
+        if name == "torso":
+            for fixed in FIXED_TO_TORSO:
+                parts.append(f'  <joint name="{fixed}_fixed" type="fixed"><parent link="torso"/>'
+                             f'<child link="{fixed}"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>')
+                parts.append(_link_xml(fixed, shapes[fixed], _MASSES[fixed]))
+    parts.append("</robot>\n")
+    return "\n".join(parts)
+
+
+def write_urdf(path, tool="spoon") -> Path:
+    """Write the robot (visual + collision primitives) as a URDF that PyBullet loads.
+
+    The base link (legs, pelvis) is meant to be loaded with a fixed base at
+    the world origin; link frames equal :func:`fk`'s frames.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; written atomically (temporary file, then rename).
+    tool : str or Tool
+        The held tool.
+
+    Returns
+    -------
+    Path
+        The written path.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(urdf_string(tool))
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,185 @@
+"""Tests of dgmp.collision: conservative agreement with PyBullet, exact distances, edges."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from dgmp import robot, tasks
+from dgmp.collision import Checker, DistanceGrid, Primitive
+from dgmp.scene import BOWL, Obstacle, Pose
+from dgmp.sim import World
+
+N_RANDOM = 20_000
+
+
+def _scenes():
+    sugar = tasks.nominal_scene("sugar")
+    cleaning = tasks.nominal_scene("cleaning")
+    return {
+        "sugar": (sugar, "spoon"),
+        "sugar+jar": (sugar.with_obstacles(tasks.obstacle("jar", (0.25, -0.02))), "spoon"),
+        "sugar+canister": (sugar.with_obstacles(tasks.obstacle("canister", (0.25, -0.03))), "spoon"),
+        "cleaning+bowl": (cleaning.with_obstacles(tasks.obstacle("bowl", (0.24, -0.06))), "towel"),
+    }
+
+
+SCENES = _scenes()
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_never_free_when_pybullet_in_contact(name):
+    """On 20,000 random configurations the checker never calls free what PyBullet calls in contact, and
+    calls at most 5% of PyBullet-free configurations in collision."""
+    sc, tool = SCENES[name]
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(N_RANDOM, 6))
+    fast = Checker(sc, tool).in_collision(Q)
+    with World(sc, tool) as world:
+        ref = world.in_collision(Q)
+    missed = int(np.sum(ref & ~fast))
+    false_alarm = np.sum(fast & ~ref) / np.sum(~ref)
+    print(f"{name}: PyBullet contact {ref.mean():.3f}, missed {missed}, false alarms {false_alarm:.4f}")
+    assert missed == 0
+    assert false_alarm <= 0.05
+    assert 0.05 < ref.mean() < 0.95          # the sample exercises both answers
+
+
+def test_negative_control_without_margin_misses_contacts():
+    """With the spheres shrunk by 5 mm (a negative margin) the same comparison does miss contacts."""
+    sc, tool = SCENES["sugar+jar"]
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(3000, 6))
+    loose = Checker(sc, tool, margin=-0.005).in_collision(Q)
+    with World(sc, tool) as world:
+        ref = world.in_collision(Q)
+    assert np.sum(ref & ~loose) > 0
+
+
+def test_clearance_bounds_pybullet_distance_from_below():
+    """Where PyBullet's shapes are apart, the checker's clearance is at most their distance, and close."""
+    sc, tool = SCENES["sugar+jar"]
+    checker = Checker(sc, tool)
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(400, 6))
+    with World(sc, tool) as world:
+        ref = world.clearance(Q, max_distance=0.05)
+    fast = checker.clearance(Q, cap=0.05)
+    apart = ref > 0
+    assert apart.sum() > 100
+    assert np.all(fast[apart] <= ref[apart] + 1e-6)
+    near = apart & (ref < 0.04)
+    assert np.all(fast[near] > ref[near] - 0.006)       # covering overshoot: a few millimetres at most
+    assert np.all(fast[~apart] < checker.margin)
+
+
+def test_accelerated_checker_equals_brute_force():
+    """Grids, hip table and pruning give the brute-force sphere minimum (never more, within 0.2 mm)."""
+    for name in ("sugar+canister", "cleaning+bowl"):
+        sc, tool = SCENES[name]
+        checker = Checker(sc, tool)
+        Q = np.random.default_rng(9).uniform(robot.LOWER, robot.UPPER, size=(3000, 6))
+        brute = checker.reference_clearance(Q)
+        fast = checker.clearance(Q, cap=0.05)
+        capped = np.minimum(brute, 0.05)
+        assert np.all(fast <= capped + 1e-9)
+        assert np.all(fast >= capped - 2e-4)
+        np.testing.assert_array_equal(checker.in_collision(Q), brute < checker.margin)
+
+
+def test_single_configuration_keeps_batch_axis():
+    """A (6,) configuration gives (1,) results; the rest pose is free in every scene."""
+    for sc, tool in SCENES.values():
+        checker = Checker(sc, tool)
+        assert checker.in_collision(robot.REST_Q).shape == (1,)
+        assert not checker.in_collision(robot.REST_Q)[0]
+        assert checker.clearance(robot.REST_Q)[0] > 0.01
+
+
+def test_signed_distances_known_answers():
+    """Box, sphere, capsule, cylinder and the bowl's solid of revolution give textbook distances."""
+    box = Primitive("box", "world", "b", center=[1.0, 0, 0], half=[0.1, 0.2, 0.3], rot=np.eye(3))
+    np.testing.assert_allclose(box.sd(np.array([[1.5, 0, 0], [1.0, 0, 0], [1.4, 0.6, 0]])),
+                               [0.4, -0.1, 0.5])
+    sphere = Primitive("sphere", "world", "s", center=[0, 0, 1.0], radius=0.5)
+    np.testing.assert_allclose(sphere.sd(np.array([0.0, 0.0, 0.0])), 0.5)
+    cap = Primitive("capsule", "world", "c", a=[0, 0, 0], b=[0, 0, 1.0], radius=0.1)
+    np.testing.assert_allclose(cap.sd(np.array([[0.5, 0, 0.5], [0, 0, 1.3]])), [0.4, 0.2])
+    R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])        # local z axis along world -y
+    cyl = Primitive("cylinder", "world", "y", center=[0, 0, 0], rot=R, radius=0.1, half_height=0.5)
+    np.testing.assert_allclose(cyl.sd(np.array([[0.0, 0.7, 0.0], [0.3, 0.0, 0.0], [0.0, 0.0, 0.0]])),
+                               [0.2, 0.2, -0.1])
+    bowl = Primitive("revolved", "world", "bowl", origin=[0.2, 0.1, 0.5], rot=np.eye(3), profile=BOWL.profile)
+    above_centre = np.array([0.2, 0.1, 0.5 + 0.02])            # in the cavity, 15 mm over the floor
+    below = np.array([0.2 + 0.01, 0.1, 0.5 - 0.03])                       # 3 cm under the base
+    in_floor = np.array([0.2, 0.1, 0.5 + 0.0025])
+    np.testing.assert_allclose(bowl.sd(np.stack([above_centre, below, in_floor])), [0.015, 0.03, -0.0025])
+
+
+def test_distance_grid_is_a_lower_bound():
+    """Grid bounds never exceed the exact signed distance and are within half a cell diagonal of it."""
+    prims = [Primitive("box", "world", "t", center=[0.3, 0, 0.23], half=[0.2, 0.3, 0.01], rot=np.eye(3)),
+             Primitive("capsule", "world", "c", a=[0, 0.05, 0.15], b=[0.1, 0.05, 0.15], radius=0.037)]
+    grid = DistanceGrid(prims, (-0.1, -0.3, 0.0), (0.6, 0.3, 0.5), step=0.01)
+    P = np.random.default_rng(10).uniform((-0.3, -0.5, -0.1), (0.8, 0.5, 0.7), size=(20000, 3))
+    exact = grid.exact(P)
+    bound = grid.bound(P)
+    assert np.all(bound <= exact + 1e-9)
+    inside = np.all((P > (-0.1, -0.3, 0.0)) & (P < (0.6, 0.3, 0.5)), axis=1)
+    assert np.all(bound[inside] >= exact[inside] - 0.01 * np.sqrt(3) - 1e-6)
+
+
+def test_edge_free_is_the_dense_check_of_every_edge():
+    """edge_free equals checking each edge's interpolated points one by one, and catches a table crossing."""
+    sc, tool = SCENES["sugar+jar"]
+    checker = Checker(sc, tool)
+    rng = np.random.default_rng(11)
+    free = rng.uniform(robot.LOWER, robot.UPPER, size=(4000, 6))
+    free = free[~checker.in_collision(free)][:60]
+    Qa, Qb = free[:30], free[30:60]
+    Qb[:10] = Qa[:10] + 0.003                           # short edges next to free configurations
+    step = 0.05
+    result = checker.edge_free(Qa, Qb, step)
+    for a, b, r in zip(Qa, Qb, result):
+        k = max(int(np.ceil(np.abs(b - a).max() / step)), 1)
+        pts = a + np.linspace(0, 1, k + 1)[:, None] * (b - a)
+        assert r == (not checker.in_collision(pts).any())
+    assert result[:10].sum() >= 8
+    above = robot.REST_Q.copy()
+    above[1] = -0.3                                      # arm forward over the table
+    through = above.copy()
+    through[1] = 0.9                                     # arm swung down through the table
+    assert not checker.in_collision(above)[0]
+    assert checker.in_collision(through)[0]
+    assert not checker.edge_free(above, through, 0.02)[0]
+    with pytest.raises(ValueError, match="Qb"):
+        checker.edge_free(Qa, Qb[:3])
+    with pytest.raises(ValueError, match="step"):
+        checker.edge_free(Qa, Qb, 0.0)
+
+
+def test_mesh_obstacle_is_conservative(tmp_path):
+    """A mesh obstacle (convex hull planes) never lets the checker miss a PyBullet contact."""
+    path = tmp_path / "wedge.obj"
+    trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
+    q = np.array([0.3, 0.0, 0.0, np.sqrt(1 - 0.09)])
+    ob = Obstacle("mesh", Pose([0.26, -0.03, 0.30], q), {"file": str(path), "scale": 1.0}, "wedge")
+    sc = tasks.nominal_scene("sugar").with_obstacles(ob)
+    Q = np.random.default_rng(12).uniform(robot.LOWER, robot.UPPER, size=(4000, 6))
+    fast = Checker(sc, "spoon").in_collision(Q)
+    with World(sc, "spoon") as world:
+        ref = world.in_collision(Q)
+    assert np.sum(ref & ~fast) == 0
+    assert np.sum(fast & ~ref) / np.sum(~ref) < 0.05
+
+
+def test_checker_pickles_small_and_defaults_to_the_task_tool():
+    """A checker survives pickling (for worker processes) as a small object; the tool defaults by task."""
+    import pickle
+
+    sc, _ = SCENES["cleaning+bowl"]
+    checker = Checker(sc)
+    assert checker.tool.name == "towel" and Checker(SCENES["sugar"][0]).tool.name == "spoon"
+    data = pickle.dumps(checker)
+    assert len(data) < 1_000_000
+    Q = np.random.default_rng(13).uniform(robot.LOWER, robot.UPPER, size=(2000, 6))
+    np.testing.assert_array_equal(pickle.loads(data).in_collision(Q), checker.in_collision(Q))
