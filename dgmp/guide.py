@@ -1,0 +1,186 @@
+"""The guiding path: argmin over θ of H(θ, t) under the joint limits, for each t (Sec. 3.2.2).
+
+"For the guiding path, we ignore obstacles and compute the robot configuration (i.e. the joint
+angles) that minimizes the cost metric at each t" (Sec. 3.2.2). The paper does this with
+Lagrange optimisation under the robot's kinematic constraints, after Calinon et al.; here the
+constraints are the joint limits, a box, and the T problems are independent, so they are solved
+all at once.
+
+Method
+------
+H is a weighted sum of squared residuals, ``H = Σ_k r_kᵀ W_k r_k`` (joint angles, and the tool
+points in each landmark frame), so each slot is a small bounded nonlinear least-squares problem.
+All slots take batched *projected Levenberg-Marquardt* steps:
+
+1. linearise, ``A = Σ_k J_kᵀ W_k J_k`` (Gauss-Newton Hessian / 2) and ``g = Σ_k J_kᵀ W_k r_k``
+   (gradient / 2), with J from the analytic FK Jacobian (:meth:`CostMetric.linearize`);
+2. the *active set*: joints on a limit whose gradient pushes them further out are held fixed
+   (their rows and columns of A are replaced by the identity, their g entries zeroed), the
+   projected-Newton rule of Bertsekas (1982);
+3. solve ``(A_f + μ diag A_f) δ = -g_f`` per slot, project ``θ + δ`` onto the limits, keep it
+   only if it lowers H; μ falls by 3 after a success and rises by 4 after a failure, per slot;
+4. a slot is finished when the decrease a full Gauss-Newton step predicts, ``g_fᵀ A_f⁻¹ g_f``,
+   falls below ``tol`` times its cost, or its damping saturates; finished slots leave the batch.
+
+Steps are only ever accepted when they lower H, and the iteration starts from the mean
+demonstrated joint angles θ̂_t (clipped to the limits, already in the valley of H), so every
+slot ends with H(guide_t, t) <= H(θ̂_t, t). Slots where the damping saturates before the
+predicted decrease is small, or that reach ``max_iter`` (rare: a limit entered along a curved
+valley), are finished by L-BFGS-B on the bounded problem, keeping the result only where it is
+better. Obstacles are ignored: MC-RRM repairs the
+parts of this path that collide.
+
+References
+----------
+Ye, G. and Alterovitz, R., "Demonstration-Guided Motion Planning", Sec. 3.2.2.
+Bertsekas, D. P. (1982), "Projected Newton methods for optimization problems with simple
+constraints", SIAM J. Control Optim. 20(2).
+Calinon, S., Guenter, F. and Billard, A. (2007), "On learning, representing, and generalizing a
+task in a humanoid robot", IEEE Trans. SMC-B 37(2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+
+from dgmp import robot
+
+__all__ = ["guiding_path", "projected_gradient"]
+
+_MU0, _MU_MIN, _MU_MAX = 1e-3, 1e-12, 1e10
+
+
+def _gauss_newton(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A = Σ JᵀWJ`` (N, 6, 6) and ``g = Σ JᵀWr`` (N, 6) at configurations x (N, 6)."""
+    n, d = x.shape
+    A = np.zeros((n, d, d))
+    g = np.zeros((n, d))
+    for (r, J), W in zip(H.linearize(x, t), H.model.weight):
+        WJ = np.einsum("nij,njk->nik", W[t], J)
+        A += np.einsum("nij,nik->njk", J, WJ)
+        g += np.einsum("nij,ni->nj", WJ, r)
+    return A, g
+
+
+def _fixed(x: np.ndarray, g: np.ndarray, eps: float = 1e-10) -> np.ndarray:
+    """Joints held at a limit: on the bound with the descent direction pointing outside."""
+    return ((x <= robot.LOWER + eps) & (g > 0)) | ((x >= robot.UPPER - eps) & (g < 0))
+
+
+def projected_gradient(H, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Gradient of H with the components that push a joint beyond its limit removed.
+
+    Zero exactly at a first-order (KKT) point of ``min H(θ, t)`` subject to the joint limits.
+
+    Parameters
+    ----------
+    H : CostMetric
+    Q : ndarray, shape (N, 6)
+        Configurations within the limits, radians.
+    t : ndarray of int, shape (N,)
+
+    Returns
+    -------
+    ndarray, shape (N, 6)
+        Per radian.
+    """
+    Q = np.asarray(Q, float)
+    t = np.broadcast_to(np.asarray(t, int), (len(Q),))
+    _, grad = H.value_and_gradient(Q, t)
+    return np.where(_fixed(Q, grad), 0.0, grad)
+
+
+def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
+                 tol: float = 1e-9) -> np.ndarray:
+    """Configurations minimising the cost metric at every aligned time slot (Sec. 3.2.2).
+
+    Parameters
+    ----------
+    H : CostMetric
+        The learned cost metric for the execution scene (``model.TaskModel.cost(scene)``).
+    start : ndarray, shape (T, 6), optional
+        Initial guess, radians; default the mean demonstrated joint angles θ̂_t. Clipped to the
+        joint limits.
+    max_iter : int
+        Levenberg-Marquardt iterations at most.
+    tol : float
+        A slot is finished when the decrease the Gauss-Newton model predicts for its next step
+        is below ``tol`` times its current cost (or 1e-12 in absolute terms).
+
+    Returns
+    -------
+    ndarray, shape (T, 6)
+        The guiding path, radians, within the joint limits; ``H(path[t], t) <= H(start[t], t)``
+        for every t.
+    """
+    T = H.T
+    d = len(robot.JOINT_NAMES)
+    x = H.model.joint_mean if start is None else np.asarray(start, float)
+    if x.shape != (T, d):
+        raise ValueError(f"start: expected shape ({T}, {d}), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("start: contains NaN or infinite values")
+    if int(max_iter) != max_iter or max_iter < 0:
+        raise ValueError(f"max_iter: expected a non-negative integer, got {max_iter!r}")
+    if not (np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol: expected a finite number >= 0, got {tol!r}")
+    lo, hi = robot.LOWER, robot.UPPER
+    t_all = np.arange(T)
+    x = np.clip(x, lo, hi).copy()
+    cost = H(x, t_all)
+    mu = np.full(T, _MU0)
+    running = np.ones(T, bool)
+    stalled = np.zeros(T, bool)
+    eye = np.eye(d)
+    for _ in range(int(max_iter)):
+        idx = np.flatnonzero(running)
+        if idx.size == 0:
+            break
+        xi, ti = x[idx], t_all[idx]
+        A, g = _gauss_newton(H, xi, ti)
+        free = ~_fixed(xi, g)                                     # active set (projected Newton)
+        Af = A * (free[:, :, None] & free[:, None, :]) + (~free)[:, :, None] * eye
+        gf = np.where(free, g, 0.0)
+        damp = mu[idx, None, None] * (np.einsum("nii->ni", Af)[:, :, None] * eye + 1e-12 * eye)
+        step = -np.linalg.solve(Af + damp, gf[..., None])[..., 0]  # (A + μ diag A) δ = -g
+        trial = np.clip(xi + step, lo, hi)
+        new = H(trial, ti)
+        better = new < cost[idx]
+        x[idx[better]] = trial[better]
+        cost[idx[better]] = new[better]
+        mu[idx] = np.where(better, np.maximum(mu[idx] / 3.0, _MU_MIN),
+                           np.minimum(mu[idx] * 4.0, _MU_MAX))
+        # decrease a full Gauss-Newton step would bring, H(x) - min_δ model = gᵀ A⁻¹ g
+        # (independent of the damping, so a heavily damped slot is not mistaken for converged)
+        predicted = np.einsum("ni,ni->n", gf, np.linalg.solve(Af, gf[..., None])[..., 0])
+        converged = predicted <= np.maximum(tol * cost[idx], 1e-12)
+        running[idx[converged | (mu[idx] >= _MU_MAX)]] = False
+        stalled[idx[~converged & (mu[idx] >= _MU_MAX)]] = True
+    stalled |= running                                            # max_iter reached
+    return _polish(H, x, np.flatnonzero(stalled)) if stalled.any() else x
+
+
+def _polish(H, x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Finish slots ``idx`` (where Levenberg-Marquardt stalled) with bounded L-BFGS-B.
+
+    The slots' problems are independent; they are solved as one problem whose objective is
+    their sum. A slot takes the result only where it lowers H.
+    """
+    lo, hi = robot.LOWER, robot.UPPER
+    sub_t = idx
+    value = H(x[idx], sub_t)
+    scale = max(float(value.sum()), 1e-12)
+
+    def fun(v):
+        val, gr = H.value_and_gradient(v.reshape(len(idx), -1), sub_t)
+        return val.sum() / scale, gr.ravel() / scale
+
+    bounds = np.column_stack([np.tile(lo, len(idx)), np.tile(hi, len(idx))])
+    res = minimize(fun, x[idx].ravel(), jac=True, method="L-BFGS-B", bounds=bounds,
+                   options={"maxiter": 1000, "ftol": 1e-15, "gtol": 1e-12})
+    out = x.copy()
+    cand = np.clip(res.x.reshape(len(idx), -1), lo, hi)
+    keep = H(cand, sub_t) < value
+    out[idx[keep]] = cand[keep]
+    return out

@@ -1,0 +1,624 @@
+"""The learned task model and its cost metric H(θ, t) (Sec. 3.1.2).
+
+:func:`learn` turns demonstrations into time-dependent means and covariances of the motion
+features (features -> iterative weighted DTW -> statistics); :meth:`TaskModel.cost` maps them
+into an execution scene by the landmark poses found there and returns the cost metric
+
+    H(θ, t) = (θ - θ̂_t)ᵀ W_t^θ (θ - θ̂_t)
+              + Σ_j (K(θ) - (R_j x̂_t^(j) + o_j))ᵀ (R_j Σ̂_t^(j) R_jᵀ)⁻¹ (K(θ) - (R_j x̂_t^(j) + o_j)),
+
+with K(θ) the tracked tool points from forward kinematics (stacked, 3P values) and (R_j, o_j)
+landmark j's landmark-to-world pose in the execution scene. Since R_j is orthogonal the landmark
+term equals ``(R_jᵀ (K(θ) - o_j) - x̂_t^(j))ᵀ Σ̂_t^(j)⁻¹ (R_jᵀ (K(θ) - o_j) - x̂_t^(j))``, which
+is how :class:`CostMetric` evaluates it (the tool points mapped into each landmark frame, one
+inverse covariance per slot and landmark, precomputed at learning time).
+
+Regularisation
+--------------
+With N = 6 or 7 demonstrations the covariance of a 6-D feature is singular or nearly so, and
+exactly singular where the demonstrations agree (the hand-to-tip distance of the rigid spoon
+never varies). Before inverting, every block's covariance is regularised by
+:func:`dgmp.align.regularize`::
+
+    Σ_reg = Σ̂ + (ridge · trace(Σ̂)/d + floor²) I,        W = Σ_reg⁻¹,
+
+the same regulariser the alignment loop uses for its DTW weights. The defaults and why:
+
+``joint_floor = 0.01`` rad (0.6°)
+    No joint direction is trusted to better than 0.6°. Kinesthetic demonstrations do not repeat
+    joint angles that well (the synthetic sugar demonstrations of the tests spread 0.1-0.4 rad
+    in their free directions), so where demonstrations vary the floor changes the variance by
+    1 % or less; where they agree it caps the joint weight at 10⁴ rad⁻², so a 0.1 rad deviation
+    costs about 100 instead of an unbounded amount.
+``point_floor = 0.002`` m
+    The tool points are computed by forward kinematics from recorded joint angles and then
+    resampled by the alignment: a one-slot timing error at 0.1 m/s and 50 Hz is 2 mm. The floor
+    keeps that alignment noise from looking like a task constraint, and it is small against the
+    centimetre-scale spread of the free directions (the sugar demonstrations' carrying height
+    spans +-3 cm), so it does not hide them. It caps a coordinate's weight at 2.5·10⁵ m⁻²: a
+    1 cm deviation in a direction where all demonstrations agree costs 25 per landmark frame.
+``ridge = 1e-3``
+    A relative lift of every eigenvalue by 0.1 % of the block's mean variance at that slot. It
+    bounds the condition number of Σ_reg by about ``1 + d/ridge`` when the floors are
+    negligible; with the floors above it only takes over for blocks whose mean standard
+    deviation exceeds about 30 floors (0.3 rad, 6 cm).
+
+Measured on the synthetic sugar demonstrations of the tests (7 demonstrations, level carry at
+heights spread over +-3 cm): raising the carried spoon 3 cm costs ΔH ≈ 7-15 whatever the floors
+(point floor 1-10 mm, joint floor 5-20 mrad), so the floors do not dominate where the
+demonstrations vary. Tilting it 20° costs ΔH ≈ 800-1400 with the defaults; there the
+demonstrations agree to well under 1 mm, so the point floor sets the price (1900-2600 at 1 mm,
+360-1000 at 5 mm, 290-980 at 1 cm, where the joint term takes over): it stays finite, and at
+any of these floors the tilt costs far more than the raise. ``tests/test_model.py`` checks
+that the weights never exceed 1/floor², that where a direction's spread is >= 5 floors
+regularising changes its variance by < 5 %, and the tilt-versus-raise property.
+
+References
+----------
+Ye, G. and Alterovitz, R., "Demonstration-Guided Motion Planning", Sec. 3.1.2, Eq. for H.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dgmp import align, features, robot
+
+__all__ = ["LearnOptions", "TaskModel", "CostMetric", "learn", "MODEL_FORMAT"]
+
+MODEL_FORMAT = "dgmp-task-model/1"
+"""Marker stored in every model file; :meth:`TaskModel.load` refuses files without it."""
+
+
+@dataclass(frozen=True)
+class LearnOptions:
+    """Options of the learning phase.
+
+    Attributes
+    ----------
+    landmarks : tuple of str or None
+        Landmarks used as local frames, in order; None uses every landmark of the first
+        demonstration (in the order of its sidecar).
+    max_rounds : int
+        Maximum rounds of the alignment loop, the Euclidean round included (Sec. 3.1.2,
+        "loop until the result converges").
+    tol : float
+        Convergence threshold of the alignment loop: stop when the mean change of the warps
+        g_i since the previous round is at most ``tol`` slots (``align.align``'s ``tol``).
+        A quarter slot: on 7 synthetic sugar demonstrations of ~500 samples the mean change
+        falls 2.5, 1.0, 0.5, 0.3 slots in rounds 2-5 and then jitters at 0.1-0.3 slots (the
+        discrete DTW path moving by single cells as the weights change), so 0.25 converges in
+        6-8 rounds while align's default 0.1 often runs all 10 rounds without converging, for a
+        sub-slot difference in the alignment.
+    ridge : float
+        Relative ridge added to each covariance, as a fraction of its mean variance (see the
+        module docstring).
+    joint_floor : float
+        Standard-deviation floor for joint angles, radians.
+    point_floor : float
+        Standard-deviation floor for tool-point coordinates, metres.
+    """
+
+    landmarks: tuple[str, ...] | None = None
+    max_rounds: int = 10
+    tol: float = 0.25
+    ridge: float = 1e-3
+    joint_floor: float = 0.01
+    point_floor: float = 0.002
+
+    def __post_init__(self):
+        if int(self.max_rounds) != self.max_rounds or self.max_rounds < 1:
+            raise ValueError(f"max_rounds: expected a positive integer, got {self.max_rounds!r}")
+        for name in ("tol", "ridge"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
+        for name in ("joint_floor", "point_floor"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+        if self.landmarks is not None:
+            object.__setattr__(self, "landmarks", tuple(self.landmarks))
+
+
+@dataclass
+class TaskModel:
+    """Time-dependent means and covariances of the motion features of one task.
+
+    Attributes
+    ----------
+    tool : str
+        Tool whose points are tracked (``"spoon"`` or ``"towel"``).
+    landmarks : tuple of str
+        Landmark names, one feature block each after the joint-angle block.
+    mean : ndarray, shape (T, D)
+        ``[θ̂_t, x̂_t^(1), ..., x̂_t^(M)]``, the means per aligned time slot (radians, then
+        metres in each landmark's frame); ``D = 6 + 3 P M``.
+    cov : list of ndarray, each shape (T, d_k, d_k)
+        Unbiased sample covariances Σ̂_t^(k) per feature block (joint angles first).
+    weight : list of ndarray, each shape (T, d_k, d_k)
+        Inverses of the regularised covariances, the W of Eq. (H).
+    dt : float
+        Seconds per aligned time slot (the mean demonstration duration divided by T - 1).
+    rounds : int
+        Alignment rounds run.
+    converged : bool
+        Whether the alignment loop stopped because the alignment stopped changing.
+    learn_seconds : float
+        Wall time of :func:`learn`, seconds.
+    ridge : float
+        Relative ridge used for ``weight``.
+    floors : tuple of float
+        Standard-deviation floor of each block (radians, then metres).
+    aligned : ndarray, shape (N, T, D), optional
+        The aligned feature trajectories of the N demonstrations.
+    taus : ndarray, shape (N, T), optional
+        Fractional sample index of demonstration i read at each slot (the inverse of g_i).
+    demo_names : tuple of str
+        Names of the demonstrations, in the order of ``aligned``.
+    history : list of align.RoundRecord
+        One record per alignment round.
+    """
+
+    tool: str
+    landmarks: tuple[str, ...]
+    mean: np.ndarray
+    cov: list
+    weight: list
+    dt: float
+    rounds: int = 0
+    converged: bool = False
+    learn_seconds: float = 0.0
+    ridge: float = LearnOptions.ridge
+    floors: tuple = ()
+    aligned: np.ndarray | None = None
+    taus: np.ndarray | None = None
+    demo_names: tuple = ()
+    history: list = field(default_factory=list)
+
+    @property
+    def T(self) -> int:
+        """Number of aligned time slots."""
+        return self.mean.shape[0]
+
+    @property
+    def blocks(self) -> list[slice]:
+        """Feature-block slices over D (joint angles, then one per landmark)."""
+        return features.feature_blocks(len(robot.TOOLS[self.tool].points), len(self.landmarks))
+
+    @property
+    def means(self) -> list[np.ndarray]:
+        """Per-block means ``x̂_t^(k)``: list of (T, d_k) arrays (joint angles first)."""
+        return [self.mean[:, b] for b in self.blocks]
+
+    @property
+    def covs(self) -> list[np.ndarray]:
+        """Per-block sample covariances ``Σ̂_t^(k)`` (the same list as ``cov``)."""
+        return self.cov
+
+    @property
+    def joint_mean(self) -> np.ndarray:
+        """θ̂_t, shape (T, 6), radians."""
+        return self.mean[:, self.blocks[0]]
+
+    @property
+    def joint_cov(self) -> np.ndarray:
+        """Regularised joint-space covariances, shape (T, 6, 6), rad²: the inverse of W^θ."""
+        return np.linalg.inv(self.weight[0])
+
+    def cost(self, scene) -> "CostMetric":
+        """The cost metric H for an execution scene (Sec. 3.1.2).
+
+        Parameters
+        ----------
+        scene : Scene or mapping of str to Pose
+            A scene (its ``landmarks`` are used) or the landmark poses themselves; must hold
+            every landmark of the model.
+
+        Returns
+        -------
+        CostMetric
+        """
+        landmarks = scene.landmarks if hasattr(scene, "landmarks") else scene
+        return CostMetric(self, landmarks)
+
+    # ------------------------------------------------------------------ files
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model to an ``.npz`` file, atomically (temporary file, then rename).
+
+        Everything is stored, so :meth:`load` gives back an equal model (arrays bit for bit).
+
+        Returns
+        -------
+        Path
+            The written path.
+        """
+        path = Path(path)
+        arrays = {"format": np.str_(MODEL_FORMAT), "tool": np.str_(self.tool),
+                  "landmarks": np.array(self.landmarks, dtype=str).reshape(-1),
+                  "mean": self.mean, "dt": np.float64(self.dt), "rounds": np.int64(self.rounds),
+                  "converged": np.bool_(self.converged),
+                  "learn_seconds": np.float64(self.learn_seconds), "ridge": np.float64(self.ridge),
+                  "floors": np.array(self.floors, dtype=float).reshape(-1),
+                  "demo_names": np.array(self.demo_names, dtype=str).reshape(-1)}
+        for k, (c, w) in enumerate(zip(self.cov, self.weight)):
+            arrays[f"cov{k}"] = c
+            arrays[f"weight{k}"] = w
+        if self.aligned is not None:
+            arrays["aligned"] = self.aligned
+        if self.taus is not None:
+            arrays["taus"] = self.taus
+        for name in _HISTORY_FIELDS:
+            arrays[f"history_{name}"] = np.array([getattr(r, name) for r in self.history],
+                                                 dtype=str if name == "metric" else float)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp.npz")
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+            tmp.replace(path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TaskModel":
+        """Read a model written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            Naming the file (and the field) if it cannot be read, is not a dgmp model, or its
+            arrays are inconsistent.
+        """
+        path = Path(path)
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as exc:
+            raise ValueError(f"{path}: not a readable model file ({exc})") from None
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError(f"{path}: not a dgmp model file (a plain .npy array, expected an .npz "
+                             f"archive written by TaskModel.save)")
+        with z:
+            try:
+                return cls._from_arrays(path, z)
+            except (KeyError, TypeError, IndexError, ValueError) as exc:
+                if isinstance(exc, ValueError) and str(exc).startswith(str(path)):
+                    raise
+                raise ValueError(f"{path}: not a valid dgmp model ({exc})") from None
+
+    @classmethod
+    def _from_arrays(cls, path: Path, z) -> "TaskModel":
+        """Build and validate a model from the arrays of an open ``.npz`` file."""
+        fmt = str(z["format"]) if "format" in z.files else None
+        if fmt != MODEL_FORMAT:
+            raise ValueError(f"{path}: field 'format' is {fmt!r}, expected {MODEL_FORMAT!r} "
+                             f"(not a dgmp model file)")
+        for key in ("tool", "landmarks", "mean", "dt", "cov0", "weight0"):
+            if key not in z.files:
+                raise ValueError(f"{path}: missing field '{key}'")
+        tool = str(z["tool"])
+        if tool not in robot.TOOLS:
+            raise ValueError(f"{path}: field 'tool' is {tool!r}, expected one of {sorted(robot.TOOLS)}")
+        landmarks = tuple(str(s) for s in z["landmarks"])
+        mean = z["mean"]
+        blocks = features.feature_blocks(len(robot.TOOLS[tool].points), len(landmarks))
+        D = blocks[-1].stop
+        if mean.ndim != 2 or mean.shape[1] != D or mean.shape[0] < 1:
+            raise ValueError(f"{path}: field 'mean' has shape {mean.shape}, expected (T, {D})")
+        if not np.all(np.isfinite(mean)):
+            raise ValueError(f"{path}: field 'mean' contains NaN or infinite values")
+        T = mean.shape[0]
+        cov, weight = [], []
+        for k, b in enumerate(blocks):
+            d = b.stop - b.start
+            for name, out in (("cov", cov), ("weight", weight)):
+                key = f"{name}{k}"
+                if key not in z.files:
+                    raise ValueError(f"{path}: missing field '{key}'")
+                a = z[key]
+                if a.shape != (T, d, d):
+                    raise ValueError(f"{path}: field '{key}' has shape {a.shape}, expected {(T, d, d)}")
+                if not np.all(np.isfinite(a)):
+                    raise ValueError(f"{path}: field '{key}' contains NaN or infinite values")
+                out.append(a)
+        history = []
+        if "history_round" in z.files:
+            cols = {n: z[f"history_{n}"] for n in _HISTORY_FIELDS}
+            for i in range(len(cols["round"])):
+                history.append(align.RoundRecord(
+                    int(cols["round"][i]), str(cols["metric"][i]),
+                    *(float(cols[n][i]) for n in _HISTORY_FIELDS[2:])))
+        get = lambda key, default: z[key] if key in z.files else default  # noqa: E731
+        return cls(tool=tool, landmarks=landmarks, mean=mean, cov=cov, weight=weight,
+                   dt=float(z["dt"]), rounds=int(get("rounds", 0)),
+                   converged=bool(get("converged", False)),
+                   learn_seconds=float(get("learn_seconds", 0.0)),
+                   ridge=float(get("ridge", LearnOptions.ridge)),
+                   floors=tuple(float(f) for f in get("floors", ())),
+                   aligned=get("aligned", None), taus=get("taus", None),
+                   demo_names=tuple(str(s) for s in get("demo_names", ())), history=history)
+
+
+_HISTORY_FIELDS = ("round", "metric", "total_cost", "mean_change", "max_change", "seconds")
+
+
+class CostMetric:
+    """H(θ, t) for one execution scene; call it on a batch of configurations.
+
+    Parameters
+    ----------
+    model : TaskModel
+    landmarks : mapping of str to Pose
+        Landmark poses in the execution scene; must contain every landmark of the model.
+
+    Attributes
+    ----------
+    model : TaskModel
+    T : int
+        Number of time slots; valid t are 0 .. T-1.
+    R : ndarray, shape (M, 3, 3)
+        Landmark-to-world rotations in the execution scene, in the model's landmark order.
+    o : ndarray, shape (M, 3)
+        Landmark origins in the execution scene, metres.
+
+    Raises
+    ------
+    ValueError
+        If the scene lacks a landmark of the model (naming it) or a pose is malformed.
+    """
+
+    def __init__(self, model: TaskModel, landmarks: Mapping):
+        missing = [n for n in model.landmarks if n not in landmarks]
+        if missing:
+            raise ValueError(f"scene landmarks: the model needs {list(model.landmarks)}, "
+                             f"the scene lacks {missing}")
+        self.model = model
+        self.R, self.o = features.landmark_frames(landmarks, model.landmarks)
+        self.T = model.T
+        self._blocks = model.blocks
+        self._n_points = len(robot.TOOLS[model.tool].points)
+
+    def _check(self, Q, t):
+        Q = np.asarray(Q, float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != len(robot.JOINT_NAMES):
+            raise ValueError(f"Q: expected shape (N, 6), got {Q.shape}")
+        t = np.asarray(t)
+        if t.ndim > 1 or (t.ndim == 1 and len(t) != len(Q)):
+            raise ValueError(f"t: expected a scalar or shape ({len(Q)},), got {t.shape}")
+        if t.size and not np.all(t == np.round(t)):
+            raise ValueError("t: time indices must be integers")
+        t = np.broadcast_to(t, (len(Q),)).astype(int)
+        if t.size and (t.min() < 0 or t.max() >= self.T):
+            raise ValueError(f"t: time indices must lie in [0, {self.T - 1}], got "
+                             f"[{t.min()}, {t.max()}]")
+        return Q, t
+
+    def _local_points(self, Q: np.ndarray) -> np.ndarray:
+        """Tool points of each configuration in each landmark frame, (N, M, 3P)."""
+        pts = robot.tool_points(Q, self.model.tool)                          # K(θ), (N, P, 3)
+        return features.to_local(pts, self.R, self.o).reshape(len(Q), len(self.model.landmarks), -1)
+
+    def residuals(self, Q: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+        """Per-block residuals ``feature(θ) - mean_t``.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (N, 6)
+            Configurations, radians.
+        t : ndarray of int, shape (N,) or scalar
+            Aligned time slot of each configuration.
+
+        Returns
+        -------
+        list of ndarray, each shape (N, d_k)
+            ``θ - θ̂_t`` (radians), then ``R_jᵀ (K(θ) - o_j) - x̂_t^(j)`` (metres) per landmark.
+        """
+        Q, t = self._check(Q, t)
+        return self._residuals(Q, t)
+
+    def _residuals(self, Q, t):
+        mean_t = self.model.mean[t]
+        local = self._local_points(Q)
+        res = [Q - mean_t[:, self._blocks[0]]]                               # θ - θ̂_t
+        for j, b in enumerate(self._blocks[1:]):
+            res.append(local[:, j] - mean_t[:, b])                           # R_jᵀ(K - o_j) - x̂_t^(j)
+        return res
+
+    def terms(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The terms of H per feature block: the joint term, then one per landmark.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (N, 6)
+            Configurations, radians.
+        t : ndarray of int, shape (N,) or scalar
+            Aligned time slot of each configuration.
+
+        Returns
+        -------
+        ndarray, shape (N, M + 1)
+            Column 0 ``(θ - θ̂_t)ᵀ W_t^θ (θ - θ̂_t)``, column j the Mahalanobis term of landmark
+            j (in the model's landmark order); H is the row sum.
+        """
+        Q, t = self._check(Q, t)
+        out = np.empty((len(Q), len(self._blocks)))
+        for k, (r, W) in enumerate(zip(self._residuals(Q, t), self.model.weight)):
+            out[:, k] = np.einsum("ni,nij,nj->n", r, W[t], r)              # rᵀ W_t r, Eq. (H)
+        return out
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """H(θ, t) for each row (Eq. (H), Sec. 3.1.2).
+
+        Parameters
+        ----------
+        Q : ndarray, shape (N, 6)
+            Configurations, radians.
+        t : ndarray of int, shape (N,) or scalar
+            Aligned time slot of each configuration.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Dimensionless cost, >= 0.
+        """
+        return self.terms(Q, t).sum(axis=1)
+
+    def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Residuals and their Jacobians per feature block, for Gauss-Newton steps.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (N, 6)
+        t : ndarray of int, shape (N,) or scalar
+
+        Returns
+        -------
+        list of (r, J)
+            ``r`` (N, d_k) the residual of :meth:`residuals`, ``J`` (N, d_k, 6) its derivative
+            with respect to θ: the identity for the joint block, ``R_jᵀ ∂K/∂θ`` for landmark j
+            (metres per radian). ``H = Σ_k rᵀ W_k r`` and ``∇H = 2 Σ_k Jᵀ W_k r``.
+        """
+        Q, t = self._check(Q, t)
+        res = self._residuals(Q, t)
+        J = robot.tool_points_jacobian(Q, self.model.tool)                   # ∂K/∂θ, (N, 3P, 6) world
+        n, P = len(Q), self._n_points
+        eye = np.broadcast_to(np.eye(Q.shape[1]), (n, Q.shape[1], Q.shape[1]))
+        out = [(res[0], eye)]
+        Jp = J.reshape(n, P, 3, -1)
+        for j, r in enumerate(res[1:]):
+            Jl = np.einsum("ba,npbk->npak", self.R[j], Jp)                   # R_jᵀ ∂K/∂θ
+            out.append((r, Jl.reshape(n, 3 * P, -1)))
+        return out
+
+    def value_and_gradient(self, Q: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H(θ, t) and its gradient with respect to θ.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (N, 6)
+        t : ndarray of int, shape (N,) or scalar
+
+        Returns
+        -------
+        H : ndarray, shape (N,)
+        grad : ndarray, shape (N, 6)
+            ∂H/∂θ, per radian.
+        """
+        Q, t = self._check(Q, t)
+        H = np.zeros(len(Q))
+        grad = np.zeros_like(Q)
+        for (r, J), W in zip(self.linearize(Q, t), self.model.weight):
+            Wr = np.einsum("nij,nj->ni", W[t], r)
+            H += np.einsum("ni,ni->n", r, Wr)
+            grad += 2.0 * np.einsum("ni,nij->nj", Wr, J)                    # ∇(rᵀWr) = 2 Jᵀ W r
+        return H, grad
+
+    def mean_points_world(self) -> np.ndarray:
+        """The learned mean tool points of each landmark, placed in this scene.
+
+        Returns
+        -------
+        ndarray, shape (T, M, P, 3)
+            ``R_j x̂_t^(j) + o_j`` (Sec. 3.1.2), metres: where each landmark's model wants the
+            tool points at each slot.
+        """
+        m = self.model
+        local = np.stack([m.mean[:, b] for b in self._blocks[1:]], axis=1)
+        return features.to_world(local.reshape(m.T, len(m.landmarks), self._n_points, 3),
+                                 self.R, self.o)
+
+
+def _check_demos(demos: Sequence, names: Sequence[str], tool: str) -> None:
+    """Raise ValueError naming the demonstration and field that cannot be learned from.
+
+    ``tool`` is the tool every demonstration must carry (demonstrations without a ``tool``
+    attribute are accepted).
+    """
+    for i, d in enumerate(demos):
+        label = getattr(d, "name", None) or f"demos[{i}]"
+        q = np.asarray(d.q, float)
+        if q.ndim != 2 or q.shape[1] != len(robot.JOINT_NAMES) or len(q) < 2:
+            raise ValueError(f"{label}: field 'q' has shape {q.shape}, expected (T, 6) with T >= 2")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{label}: field 'q' contains NaN or infinite values")
+        t = np.asarray(d.t, float)
+        if t.shape != (len(q),):
+            raise ValueError(f"{label}: field 't' has shape {t.shape}, expected ({len(q)},)")
+        if not np.all(np.diff(t) > 0):
+            raise ValueError(f"{label}: field 't' is not strictly increasing")
+        missing = [n for n in names if n not in d.landmarks]
+        if missing:
+            raise ValueError(f"{label}: landmarks {missing} missing (has {sorted(d.landmarks)})")
+        demo_tool = getattr(d, "tool", tool)
+        if demo_tool != tool:
+            raise ValueError(f"{label}: tool {demo_tool!r} differs from {tool!r}")
+
+
+def learn(demos: Sequence, options: LearnOptions = LearnOptions(), tool: str | None = None,
+          verbose: bool = False) -> TaskModel:
+    """The DGMP learning phase: features, iterative weighted DTW, statistics (Sec. 3.1).
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+        At least two demonstrations (``q`` (T_i, 6) radians, ``t`` (T_i,) seconds,
+        ``landmarks``, ``tool``), any lengths.
+    options : LearnOptions
+    tool : str, optional
+        Tool whose points are tracked; default the demonstrations' tool. The demonstrations
+        must agree on their tool either way.
+    verbose : bool
+        Print one line per alignment round.
+
+    Returns
+    -------
+    TaskModel
+        With ``T`` = the length of the reference (medoid) demonstration.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 demonstrations, a malformed demonstration, a landmark missing from one, or
+        demonstrations with different tools (naming the demonstration).
+    """
+    start = time.perf_counter()
+    demos = list(demos)
+    if len(demos) < 2:
+        raise ValueError(f"demos: need at least 2 demonstrations, got {len(demos)}")
+    tool = tool or demos[0].tool
+    if tool not in robot.TOOLS:
+        raise ValueError(f"tool: expected one of {sorted(robot.TOOLS)}, got {tool!r}")
+    names = tuple(options.landmarks) if options.landmarks is not None else tuple(demos[0].landmarks)
+    if not names:
+        raise ValueError("landmarks: no landmarks to learn from (options.landmarks is empty and "
+                         "the first demonstration has none)")
+    _check_demos(demos, names, getattr(demos[0], "tool", tool))
+    # X^E_i = [X^θ, X^(1), ..., X^(M)] per demonstration, Sec. 3.1.1
+    seqs = [features.motion_features(d.q, d.landmarks, names, tool) for d in demos]
+    blocks = features.feature_blocks(len(robot.TOOLS[tool].points), len(names))
+    floors = [options.joint_floor] + [options.point_floor] * len(names)
+    # g_i by DTW, refined with inverse-covariance weights until it converges, Sec. 3.1.2
+    result = align.align(seqs, blocks, max_rounds=options.max_rounds, ridge=options.ridge,
+                         floors=floors, tol=options.tol, verbose=verbose)
+    # W = (Σ̂ regularised)⁻¹ per block and slot, the weights of H, Sec. 3.1.2
+    weight = [align.regularize(c, ridge=options.ridge, floor=f) for c, f in zip(result.covs, floors)]
+    duration = float(np.mean([d.t[-1] - d.t[0] for d in demos]))
+    T = result.mean.shape[0]
+    model = TaskModel(tool=tool, landmarks=names, mean=result.mean, cov=list(result.covs),
+                      weight=weight, dt=duration / max(T - 1, 1), rounds=result.rounds,
+                      converged=result.converged, ridge=options.ridge, floors=tuple(floors),
+                      aligned=result.aligned, taus=result.taus,
+                      demo_names=tuple(str(getattr(d, "name", i)) for i, d in enumerate(demos)),
+                      history=list(result.history))
+    model.learn_seconds = time.perf_counter() - start
+    return model
