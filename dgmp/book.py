@@ -67,9 +67,9 @@ def stage(dest: Path, root: Path = ROOT) -> None:
     dest.mkdir(parents=True)
     for name in ("_config.yml", "_toc.yml"):
         shutil.copy2(root / name, dest / name)
-    shutil.copytree(root / "book", dest / "book")
+    shutil.copytree(root / "book", dest / "book", ignore=shutil.ignore_patterns("figures"))
     (dest / "notebooks").mkdir()
-    (dest / "book" / "figures").mkdir(exist_ok=True)
+    (dest / "book" / "figures").mkdir()   # the notebooks write every figure anew
     (dest / "data").symlink_to(root / "data", target_is_directory=True)
     stage_mathjax(dest / "_mathjax" / "mathjax")
 
