@@ -23,7 +23,7 @@ $(STAMP): environment.lock pyproject.toml
 	@touch $(STAMP)
 
 book: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m dgmp.book --quick $(QUICK) --timeout $(NB_TIMEOUT)
+	$(BIN)/python -m dgmp.book --quick $(QUICK) --timeout $(NB_TIMEOUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest

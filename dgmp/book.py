@@ -106,6 +106,9 @@ def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path 
     """
     import papermill
 
+    # The kernels must use matplotlib's inline backend so figures become images; an inherited
+    # MPLBACKEND=Agg would make them print as "<Figure size ...>" text instead.
+    os.environ.pop("MPLBACKEND", None)
     results = {}
     for name in names:
         src = root / f"{name}.ipynb"
@@ -174,6 +177,8 @@ def check_html(html: Path, names: list[str]) -> list[str]:
         text = page.read_text(errors="replace")
         if "Traceback (most recent call last)" in text or "output traceback" in text:
             problems.append(f"{name}.html shows a Python traceback")
+        if "&lt;Figure size" in text:
+            problems.append(f"{name}.html shows a figure as text, not as an image")
         for src in re.findall(r"<img[^>]*\ssrc=\"([^\"]+)\"", text):
             if src.startswith(("data:", "http:", "https:")):
                 continue
