@@ -9,9 +9,13 @@
   round((T - 1) s_i / S) with s_i its arc length along the path and S the total, and every
   edge is interpolated at its slots as for MC-RRM (``mcrrm.expand_path``).
 * :func:`plan_prm` is a PRM with uniform samples over the joint limits, the start and goal as
-  nodes, the same RRG/PRM* connection rule, time alignment k(x), directed edge cost and
-  anytime Dijkstra as MC-RRM (``mcrrm.Roadmap`` and ``mcrrm.run_anytime``), for Figure 5.
-  Samples in collision are discarded but count toward the budget.
+  nodes, the same time alignment k(x), directed edge cost, lazy edge validation and anytime
+  Dijkstra as MC-RRM (``mcrrm.Roadmap`` and ``mcrrm.run_anytime``), for Figure 5. Its
+  connection rule is PRM*'s (Karaman and Frazzoli 2011): the at most k_n nearest nodes within
+  r_n = γ (log n / n)^(1/D), with *no* cap at d_max by default. (RRG, and so MC-RRM, caps the
+  radius at its steering step; a PRM has none, and capped at MC-RRM's d_max the robot's PRM
+  averaged under four neighbours per node at 100,000 samples and never connected start and
+  goal.) Samples in collision are discarded but count toward the budget.
 
 Every plan's ``cost`` is Σ_{k>=1} H(q_k, t_k) over its executed configurations
 (``mcrrm.trajectory_cost``), so the four methods are compared on one scale.
@@ -30,10 +34,10 @@ from time import perf_counter
 
 import numpy as np
 
-from dgmp.mcrrm import (NeighbourIndex, Plan, PlanningProblem, Roadmap, SampleStream,
-                        _check_common_options, _edge_free, _Grow, _in_collision,
-                        check_endpoints, default_d_max, expand_path, run_anytime, time_index,
-                        trajectory_cost)
+from dgmp.mcrrm import (GrowingArray, NeighbourIndex, Plan, PlanningProblem, Roadmap,
+                        SampleStream, check_endpoints, check_roadmap_options, checked_edge_free,
+                        checked_in_collision, default_d_max, expand_path, run_anytime,
+                        time_index, trajectory_cost)
 
 
 def plan_mean(problem: PlanningProblem) -> Plan:
@@ -97,8 +101,8 @@ class _Tree:
     """An RRT tree: nodes, parent links and a nearest-neighbour index."""
 
     def __init__(self, root: np.ndarray):
-        self.X = _Grow((root.size,), float)
-        self.parent = _Grow((), np.int64)
+        self.X = GrowingArray((root.size,), float)
+        self.parent = GrowingArray((), np.int64)
         self.index = NeighbourIndex(root.size)
         self.add(root[None, :], -1)
 
@@ -133,7 +137,7 @@ def _steer(problem, tree: _Tree, target: np.ndarray, d_max: float, connect: bool
     m = int(np.ceil(dist / d_max)) if connect else 1
     frac = np.minimum(np.arange(1, m + 1) * d_max / dist, 1.0)
     P = x + frac[:, None] * (target - x)
-    ok = _edge_free(problem, np.vstack([x[None, :], P[:-1]]), P)
+    ok = checked_edge_free(problem, np.vstack([x[None, :], P[:-1]]), P)
     n_ok = m if ok.all() else int(np.argmin(ok))
     if n_ok == 0:
         return -1, False
@@ -242,7 +246,7 @@ class PRMOptions:
     Parameters
     ----------
     d_max : float, optional
-        Cap on the connection radius; default 5% of the joint-box diagonal (as MC-RRM).
+        Cap on the connection radius, joint units; default none (PRM*).
     radius, gamma_factor, k_factor
         Connection rule: r_n = min(γ (log n / n)^(1/D), d_max) or a fixed ``radius``, at most
         k_n = ceil(k_factor e (1 + 1/D) log n) neighbours (None: no cap).
@@ -258,6 +262,9 @@ class PRMOptions:
         but speed).
     snapshots : tuple of int
         Sample counts at which to store a roadmap snapshot.
+    lazy : bool
+        Lazy validation of the connection edges (``mcrrm.Roadmap``); the samples themselves
+        are always checked at once (a colliding sample is no node).
     """
 
     d_max: float | None = None
@@ -271,9 +278,10 @@ class PRMOptions:
     converge_rtol: float = 1e-3
     batch_max: int = 64
     snapshots: tuple = ()
+    lazy: bool = True
 
     def __post_init__(self):
-        _check_common_options(self)
+        check_roadmap_options(self)
 
 
 def plan_prm(problem: PlanningProblem, options: PRMOptions = PRMOptions(),
@@ -300,8 +308,8 @@ def plan_prm(problem: PlanningProblem, options: PRMOptions = PRMOptions(),
     rng = np.random.default_rng(rng)
     check_endpoints(problem)
     o = options
-    d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
-    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor)
+    d_max = np.inf if o.d_max is None else float(o.d_max)  # PRM*: no cap by default
+    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor, o.lazy)
     ids = rm.add_nodes(problem.guide[[0, -1]], np.array([0, problem.T - 1]), -1)
     rm.connect(ids)
 
@@ -310,7 +318,7 @@ def plan_prm(problem: PlanningProblem, options: PRMOptions = PRMOptions(),
 
     def grow(B: int) -> np.ndarray:
         S = stream.take(B)  # uniform over the joint limits
-        X = S[~_in_collision(problem, S)]  # colliding samples are dropped
+        X = S[~checked_in_collision(problem, S)]  # colliding samples are dropped
         new = rm.add_nodes(X, time_index(problem, X), -1)
         rm.connect(new)
         return S

@@ -57,8 +57,9 @@ Choices the paper leaves open (and what this module does)
   1, batch_max): nearest-node queries see the roadmap as it was at the start of the batch,
   radius connections also see the earlier new nodes of the same batch (so the components
   still meet within a batch). The first 32 samples are strictly sequential, and
-  ``batch_max=1`` gives the sequential algorithm throughout. All candidate edges of one batch
-  go to ``edge_free`` in one call, and all their costs to ``cost`` in one call.
+  ``batch_max=1`` gives the sequential algorithm throughout. The extension edges of one batch
+  go to ``in_collision`` / ``edge_free`` in one call each (eager: all candidate edges too),
+  and the costs of all its new edges to ``cost`` in one call.
 * **Dijkstra schedule** (:func:`dijkstra_schedule`): every ``dijkstra_every`` samples up to
   10 · dijkstra_every, then ten times per decade at the R10 preferred numbers (1, 1.25, 1.6, 2,
   2.5, 3.15, 4, 5, 6.3, 8 × 10^k), so the cost is known exactly at 1k, 10k and 100k samples
@@ -73,9 +74,25 @@ Choices the paper leaves open (and what this module does)
   optionally convergence: stop when the best cost fell by at most ``converge_rtol`` (relative)
   over the last ``converge_window`` samples. When the guiding path is free (one component
   holds start and goal) the Dijkstra at sample 0 returns it and the planner returns at once.
+* **Lazy edge validation** (``lazy=True``, the default; LazyPRM, Bohlin and Kavraki 2000):
+  the extension edge of a new node is checked at once (it decides whether the node exists;
+  the new end first, then the segment), but the RRG connection edges are stored *pending*
+  with their costs and checked only when a Dijkstra run returns a path through them; an edge
+  found in collision is deleted and Dijkstra repeated until the path is fully checked. Each
+  segment is checked at most once. Nodes never depend on connection edges, so the roadmap
+  and every anytime cost equal the eager version's (``lazy=False``; tested on the planar
+  problem and the robot), with 10-20 times fewer segments checked. Edge *costs* are still
+  computed when an edge is added (Dijkstra needs them); for the robot they are now the
+  larger part of the work.
 * **Collision contract**: ``in_collision(Q)[i]`` is True when configuration Q[i] collides;
   ``edge_free(A, B)[i]`` is True when the closed segment from A[i] to B[i] (endpoints
   included) is free. The planner calls nothing but the problem's callables.
+* **Storage**: nodes and edges live in flat growing numpy arrays (edge endpoints ``int32``,
+  costs ``float64``, one state byte; no Python object per edge). Costs stay ``float64``:
+  scipy's Dijkstra works in float64 anyway (a float32 store would be copied to float64 at
+  every run) and a plan's cost must equal its trajectory cost to 1e-12. The CSR matrix for
+  Dijkstra is assembled at each scheduled run from a row order kept between runs (new edges
+  are sorted and merged in); edges found in collision stay in it with cost ``inf``.
 * **Nearest-neighbour structure**: a Bentley–Saxe forest of ``scipy.spatial.cKDTree`` (trees of
   doubling size, rebuilt by merging) plus a brute-force buffer of the latest nodes, one for the
   global graph and one per component.
@@ -84,6 +101,7 @@ References
 ----------
 Ye, G. and Alterovitz, R. Demonstration-Guided Motion Planning, Sec. 3.2.
 Karaman, S. and Frazzoli, E. (2011). Sampling-based algorithms for optimal motion planning.
+Bohlin, R. and Kavraki, L. E. (2000). Path planning using lazy PRM. ICRA.
 """
 
 from __future__ import annotations
@@ -210,8 +228,23 @@ class PlanningProblem:
         return self.guide.shape[0]
 
 
-def _cost(problem: PlanningProblem, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Call ``problem.cost`` and check its output is (N,) finite and strictly positive."""
+def checked_cost(problem: PlanningProblem, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``problem.cost(Q, t)``, checked to be (N,) finite and strictly positive.
+
+    Parameters
+    ----------
+    Q : ndarray, shape (N, D)
+    t : ndarray, shape (N,), int
+
+    Returns
+    -------
+    ndarray, shape (N,)
+
+    Raises
+    ------
+    ValueError
+        If the output has the wrong shape or a value that is not finite and > 0.
+    """
     if len(Q) == 0:
         return np.zeros(0)
     h = np.asarray(problem.cost(Q, t), dtype=float)
@@ -223,8 +256,8 @@ def _cost(problem: PlanningProblem, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
     return h
 
 
-def _in_collision(problem: PlanningProblem, Q: np.ndarray) -> np.ndarray:
-    """Call ``problem.in_collision`` and check its output shape."""
+def checked_in_collision(problem: PlanningProblem, Q: np.ndarray) -> np.ndarray:
+    """``problem.in_collision(Q)`` for Q (N, D), checked to be shaped (N,); bool."""
     if len(Q) == 0:
         return np.zeros(0, dtype=bool)
     c = np.asarray(problem.in_collision(Q), dtype=bool)
@@ -233,8 +266,8 @@ def _in_collision(problem: PlanningProblem, Q: np.ndarray) -> np.ndarray:
     return c
 
 
-def _edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Call ``problem.edge_free`` and check its output shape."""
+def checked_edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``problem.edge_free(A, B)`` for A, B (M, D), checked to be shaped (M,); bool."""
     if len(A) == 0:
         return np.zeros(0, dtype=bool)
     f = np.asarray(problem.edge_free(A, B), dtype=bool)
@@ -245,7 +278,7 @@ def _edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray) -> np.nda
 
 def check_endpoints(problem: PlanningProblem) -> None:
     """Raise ``ValueError`` if the start ``guide[0]`` or the goal ``guide[-1]`` collides."""
-    hit = _in_collision(problem, problem.guide[[0, -1]])
+    hit = checked_in_collision(problem, problem.guide[[0, -1]])
     if hit[0]:
         raise ValueError(f"start: guide[0] = {problem.guide[0]} is in collision")
     if hit[1]:
@@ -329,7 +362,7 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
     if len(X1) == 0:
         return np.zeros(0)
     P, tt, offsets = _edge_terms(X1, X2, t1, t2)
-    return np.add.reduceat(_cost(problem, P, tt), offsets)  # Σ over the edge's time slots
+    return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's time slots
 
 
 def expand_path(Xn: np.ndarray, tn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -374,7 +407,7 @@ def trajectory_cost(problem: PlanningProblem, q: np.ndarray, t: np.ndarray) -> f
     """
     q = np.asarray(q, dtype=float)
     t = np.asarray(t, dtype=np.int64)
-    return float(_cost(problem, q[1:], t[1:]).sum())
+    return float(checked_cost(problem, q[1:], t[1:]).sum())
 
 
 # --------------------------------------------------------------------------------------------
@@ -437,10 +470,10 @@ def guide_components(problem: PlanningProblem) -> np.ndarray:
     ndarray, shape (T,), int
         Component label 0, 1, ... along the path, -1 for guide points in collision.
     """
-    free = ~_in_collision(problem, problem.guide)
+    free = ~checked_in_collision(problem, problem.guide)
     pair = np.flatnonzero(free[:-1] & free[1:])
     joined = np.zeros(problem.T - 1, dtype=bool)
-    joined[pair] = _edge_free(problem, problem.guide[pair], problem.guide[pair + 1])
+    joined[pair] = checked_edge_free(problem, problem.guide[pair], problem.guide[pair + 1])
     starts = free.copy()
     starts[1:] &= ~joined  # a free point starts a component unless joined to its predecessor
     labels = np.cumsum(starts) - 1
@@ -451,18 +484,32 @@ def guide_components(problem: PlanningProblem) -> np.ndarray:
 # Growing storage and nearest neighbours
 # --------------------------------------------------------------------------------------------
 
-class _Grow:
-    """A numpy array that grows by doubling (amortised O(1) appends)."""
+class GrowingArray:
+    """A numpy array that grows geometrically (amortised O(1) appends).
 
-    def __init__(self, shape_tail=(), dtype=float, capacity=1024):
+    Parameters
+    ----------
+    shape_tail : tuple of int
+        Shape of one row (``()`` for a 1-D array).
+    dtype : numpy dtype
+    capacity : int
+        Initial number of rows.
+    growth : float
+        Capacity factor when full (1.5: during a reallocation at most 2.5 times the data
+        are held, against 3 times for doubling).
+    """
+
+    def __init__(self, shape_tail=(), dtype=float, capacity=1024, growth: float = 1.5):
         self.data = np.empty((capacity, *shape_tail), dtype=dtype)
         self.n = 0
+        self.growth = growth
 
     def append(self, values) -> np.ndarray:
+        """Append rows; return their indices (k,) int64."""
         values = np.asarray(values, dtype=self.data.dtype)
         k = len(values)
         if self.n + k > len(self.data):
-            cap = max(2 * len(self.data), self.n + k)
+            cap = max(int(self.growth * len(self.data)) + 1, self.n + k)
             new = np.empty((cap, *self.data.shape[1:]), dtype=self.data.dtype)
             new[:self.n] = self.data[:self.n]
             self.data = new
@@ -471,7 +518,13 @@ class _Grow:
         return np.arange(self.n - k, self.n)
 
     def view(self) -> np.ndarray:
+        """The stored rows (a view, shape (n, *shape_tail))."""
         return self.data[:self.n]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes allocated (capacity, not just the stored rows)."""
+        return self.data.nbytes
 
 
 class NeighbourIndex:
@@ -616,12 +669,15 @@ class RoadmapSnapshot:
     samples : int
         Samples drawn so far.
     nodes : ndarray, shape (n, D)
-    edges : ndarray, shape (m, 2), int
-        Directed edges (source, target); a level edge appears in both directions.
+    edges : ndarray, shape (m, 2), int32
+        Directed edges (source, target) not known to collide; a level edge appears in both
+        directions.
     component : ndarray, shape (n,), int
         Component C_i of each node, -1 for nodes not from a component.
     sample_points : ndarray, shape (s, D)
         The raw samples drawn.
+    pending : ndarray, shape (m,), bool
+        Edges not collision-checked yet (lazy roadmaps; all False for an eager one).
     """
 
     samples: int
@@ -629,10 +685,55 @@ class RoadmapSnapshot:
     edges: np.ndarray
     component: np.ndarray
     sample_points: np.ndarray
+    pending: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+PENDING, FREE, BLOCKED = 0, 1, 2
+"""Edge status codes of :class:`Roadmap` (the low two bits of its state byte)."""
+_STATUS = 3
+_TWIN_NEXT, _TWIN_PREV = 4, 8  # a level pair's two directions are stored at e, e + 1
+
+
+@dataclass
+class LazyStats:
+    """Work counters of a :class:`Roadmap` (how much the lazy evaluation saved).
+
+    Attributes
+    ----------
+    edges_added : int
+        Directed edges stored (a level pair counts twice).
+    segments_checked : int
+        Straight segments passed to ``edge_free``: extension edges, eager connection edges and,
+        in a lazy roadmap, the connection edges validated on candidate shortest paths (a level
+        pair's segment is checked once for both directions).
+    segments_blocked : int
+        Checked connection segments found in collision.
+    dijkstra_runs : int
+        Dijkstra calls, the repeated calls of lazy validation included.
+    """
+
+    edges_added: int = 0
+    segments_checked: int = 0
+    segments_blocked: int = 0
+    dijkstra_runs: int = 0
 
 
 class Roadmap:
     """The global graph: nodes with slots and component labels, directed weighted edges.
+
+    Edges are stored in flat growing arrays (``int32`` endpoints, ``float64`` costs, one
+    ``uint8`` state byte each); there is no Python object per node or edge.
+
+    Lazy edge validation (``lazy=True``, LazyPRM after Bohlin and Kavraki 2000): the RRG
+    connection edges are stored *pending*, with their cost but unchecked. Edges known to be
+    free (the extension edge a node was grown along, the guide's own edges) are stored free.
+    :meth:`shortest_path` runs Dijkstra over every edge not known to collide, checks the
+    pending edges of the path it returns in one ``edge_free`` call, marks them free or
+    blocked (a level pair's two directions share one check), and repeats until the returned
+    path has only free edges. Each segment is checked at most once. The result is a shortest
+    path of the roadmap the eager version builds (same nodes, since node creation never
+    depends on connection edges; same free edges): any cheaper path would use an edge that
+    is free, hence still in the graph, and Dijkstra would have returned it.
 
     Parameters
     ----------
@@ -645,25 +746,33 @@ class Roadmap:
         Factor on the RRG constant γ*.
     k_factor : float or None
         Factor on the k-nearest RRG bound e (1 + 1/D) log n; None for no cap.
+    lazy : bool
+        Lazy validation of the connection edges (default) or eager checks when they are added.
     """
 
     def __init__(self, problem: PlanningProblem, d_max: float, radius: float | None = None,
-                 gamma_factor: float = 1.0, k_factor: float | None = 1.0):
+                 gamma_factor: float = 1.0, k_factor: float | None = 1.0, lazy: bool = True):
         self.problem = problem
         D = problem.dim
         self.d_max = d_max
         self.radius = radius
         self.k_factor = k_factor
+        self.lazy = bool(lazy)
         zeta = math.pi ** (D / 2) / math.gamma(D / 2 + 1)  # volume of the unit D-ball
         vol = float(np.prod(problem.upper - problem.lower))
         self.gamma = gamma_factor * 2.0 * (1 + 1 / D) ** (1 / D) * (vol / zeta) ** (1 / D)
-        self._X = _Grow((D,), float)
-        self._t = _Grow((), np.int64)
-        self._label = _Grow((), np.int32)
-        self._src = _Grow((), np.int32, 4096)
-        self._dst = _Grow((), np.int32, 4096)
-        self._w = _Grow((), float, 4096)
+        self._X = GrowingArray((D,), float)
+        self._t = GrowingArray((), np.int64)
+        self._label = GrowingArray((), np.int32)
+        self._src = GrowingArray((), np.int32, 4096)
+        self._dst = GrowingArray((), np.int32, 4096)
+        self._w = GrowingArray((), float, 4096)
+        self._state = GrowingArray((), np.uint8, 4096)
         self.index = NeighbourIndex(D)
+        self.stats = LazyStats()
+        self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
+        self._indptr = np.zeros(1, dtype=np.int32)
+        self._graph_m = 0
 
     @property
     def n(self) -> int:
@@ -672,7 +781,7 @@ class Roadmap:
 
     @property
     def m(self) -> int:
-        """Number of directed edges."""
+        """Number of directed edges stored (blocked ones included)."""
         return self._w.n
 
     @property
@@ -690,9 +799,30 @@ class Roadmap:
         """Node component labels, shape (n,) (a view)."""
         return self._label.view()
 
-    def edges(self) -> np.ndarray:
-        """Directed edges, shape (m, 2) int32 (a copy)."""
-        return np.stack([self._src.view(), self._dst.view()], axis=1)
+    @property
+    def status(self) -> np.ndarray:
+        """Edge status (m,) uint8: PENDING, FREE or BLOCKED (a copy)."""
+        return self._state.view() & _STATUS
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes allocated by the node and edge arrays (not the neighbour index)."""
+        return sum(a.nbytes for a in (self._X, self._t, self._label, self._src, self._dst,
+                                      self._w, self._state))
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Directed edges not known to collide, and which of them are pending.
+
+        Returns
+        -------
+        edges : ndarray, shape (m', 2), int32
+            (source, target) pairs (a copy).
+        pending : ndarray, shape (m',), bool
+        """
+        status = self.status
+        keep = status != BLOCKED
+        return (np.stack([self._src.view()[keep], self._dst.view()[keep]], axis=1),
+                status[keep] == PENDING)
 
     def connection_rule(self, n) -> tuple[np.ndarray, np.ndarray]:
         """Connection radius r_n and neighbour cap k_n for a roadmap of n nodes (RRG, Sec. 3.2.1).
@@ -725,24 +855,48 @@ class Roadmap:
         self._label.append(np.broadcast_to(np.asarray(label, dtype=np.int32), (len(X),)))
         return ids
 
-    def add_pairs(self, a: np.ndarray, b: np.ndarray) -> None:
-        """Add the directed edges of free node pairs (a[i], b[i]), forward in time, with costs."""
+    def add_pairs(self, a: np.ndarray, b: np.ndarray, free: bool = True) -> None:
+        """Add the directed edges of node pairs (a[i], b[i]), forward in time, with costs.
+
+        A pair gives a -> b when k(a) < k(b), b -> a when k(b) < k(a), and both when level
+        (stored next to each other). ``free``: the segments are known to be collision-free;
+        otherwise they are stored pending (lazy validation).
+        """
+        a = np.asarray(a, dtype=np.int64)
+        b = np.asarray(b, dtype=np.int64)
+        if len(a) == 0:
+            return
         ta, tb = self.times[a], self.times[b]
-        src = np.concatenate([a[ta <= tb], b[tb <= ta]])  # level pairs get both directions
-        dst = np.concatenate([b[ta <= tb], a[tb <= ta]])
+        fwd = ta <= tb
+        s = np.where(fwd, a, b)
+        d = np.where(fwd, b, a)
+        level = ta == tb
+        n_dir = 1 + level.astype(np.int64)
+        first = np.cumsum(n_dir) - n_dir  # position of each pair's first direction
+        M = int(n_dir.sum())
+        src = np.empty(M, dtype=np.int64)
+        dst = np.empty(M, dtype=np.int64)
+        state = np.full(M, FREE if free else PENDING, dtype=np.uint8)
+        src[first], dst[first] = s, d
+        second = first[level] + 1
+        src[second], dst[second] = d[level], s[level]  # the level pair's other direction
+        state[first[level]] |= _TWIN_NEXT
+        state[second] |= _TWIN_PREV
         X = self.nodes
         w = edge_cost(self.problem, X[src], X[dst], self.times[src], self.times[dst])
         self._src.append(src)
         self._dst.append(dst)
         self._w.append(w)
+        self._state.append(state)
+        self.stats.edges_added += M
 
     def connect(self, ids: np.ndarray, parents: np.ndarray | None = None) -> None:
         """Connect new nodes to the roadmap (RRG step) and insert them in the neighbour index.
 
         Each new node is joined to the at most k_n nearest nodes within r_n among the indexed
-        nodes and the earlier nodes of ``ids``, when ``edge_free`` accepts the edge (one call for
-        all). ``parents[i]`` (or -1) is a node already known to be joined to ``ids[i]`` by a free
-        edge; that edge is added without a check.
+        nodes and the earlier nodes of ``ids``: eagerly when ``edge_free`` accepts the edge (one
+        call for all), or lazily (stored pending). ``parents[i]`` (or -1) is a node already
+        known to be joined to ``ids[i]`` by a free edge; that edge is added as free.
         """
         M = len(ids)
         if M == 0:
@@ -766,40 +920,114 @@ class Roadmap:
         ok = np.isfinite(d)
         a = np.broadcast_to(ids[:, None], d.shape)[ok]
         b = j[ok]
-        free = _edge_free(self.problem, X[a], X[b])  # one batched check
-        a, b = a[free], b[free]
+        if self.lazy:
+            self.add_pairs(a, b, free=False)  # checked only if a shortest path uses them
+        else:
+            free = checked_edge_free(self.problem, X[a], X[b])  # one batched check
+            self.stats.segments_checked += len(a)
+            self.stats.segments_blocked += int(np.count_nonzero(~free))
+            self.add_pairs(a[free], b[free])
         if parents is not None:
             has = parents >= 0
-            a = np.concatenate([a, ids[has]])
-            b = np.concatenate([b, parents[has]])
-        self.add_pairs(a, b)
+            self.add_pairs(ids[has], parents[has])
         self.index.add(Xn, ids)
 
+    def _graph(self) -> tuple[csr_matrix, np.ndarray]:
+        """CSR matrix of the edges (blocked ones at cost ``inf``) and the edge id of each entry.
+
+        The row order of the edges is kept between calls: the edges added since the last call
+        are sorted by source (a small stable sort) and inserted at the ends of their rows, so
+        nothing is sorted twice and no (m,) temporaries beyond the CSR arrays are needed.
+        """
+        n, m = self.n, self.m
+        src = self._src.view()
+        itype = np.int32 if m < 2**31 - 1 else np.int64
+        m0 = self._graph_m
+        if m0 < m or len(self._indptr) != n + 1:
+            new_src = src[m0:m]
+            o = np.argsort(new_src, kind="stable")
+            ends = np.full(n, m0, dtype=np.int64)  # rows of nodes new since the last call
+            ends[:len(self._indptr) - 1] = self._indptr[1:]
+            self._order = np.insert(self._order.astype(itype, copy=False), ends[new_src[o]],
+                                    (o + m0).astype(itype))
+            counts = np.bincount(src, minlength=n)
+            self._indptr = np.zeros(n + 1, dtype=itype)
+            np.cumsum(counts, out=self._indptr[1:])
+            self._graph_m = m
+        order = self._order
+        G = csr_matrix((self._w.view()[order], self._dst.view()[order], self._indptr),
+                       shape=(n, n))
+        G.data[(self._state.view()[order] & _STATUS) == BLOCKED] = np.inf  # deleted
+        return G, order
+
+    def _path_entries(self, G: csr_matrix, path: np.ndarray) -> np.ndarray:
+        """CSR entry index of each edge path[i] -> path[i+1], shape (p - 1,)."""
+        out = np.empty(len(path) - 1, dtype=np.int64)
+        for i, (u, v) in enumerate(zip(path[:-1], path[1:])):
+            lo, hi = G.indptr[u], G.indptr[u + 1]
+            out[i] = lo + int(np.flatnonzero(G.indices[lo:hi] == v)[0])
+        return out
+
+    def _validate(self, e: np.ndarray) -> np.ndarray:
+        """Collision-check pending edges e (one call), record the result; return free (k,)."""
+        X = self.nodes
+        src, dst = self._src.view(), self._dst.view()
+        free = checked_edge_free(self.problem, X[src[e]], X[dst[e]])
+        state = self._state.data
+        new = np.where(free, FREE, BLOCKED).astype(np.uint8)
+        state[e] = (state[e] & ~np.uint8(_STATUS)) | new
+        for flag, step in ((_TWIN_NEXT, 1), (_TWIN_PREV, -1)):  # the other direction too
+            has = (state[e] & flag) != 0
+            twin = e[has] + step
+            state[twin] = (state[twin] & ~np.uint8(_STATUS)) | new[has]
+        self.stats.segments_checked += len(e)
+        self.stats.segments_blocked += int(np.count_nonzero(~free))
+        return free
+
     def shortest_path(self, start: int, goal: int, limit: float = np.inf):
-        """Dijkstra from ``start`` to ``goal`` over the directed graph.
+        """Dijkstra from ``start`` to ``goal`` over the directed graph, with lazy validation.
+
+        Parameters
+        ----------
+        start, goal : int
+            Node ids.
+        limit : float
+            Paths costing more than this are not searched for (the best cost so far).
 
         Returns
         -------
         cost : float
             ``inf`` when the goal is unreachable within ``limit``.
         path : ndarray, shape (p,), int
-            Node ids from start to goal (empty when unreachable).
+            Node ids from start to goal, every edge collision-free (empty when unreachable).
         """
-        n = self.n
-        G = csr_matrix((self._w.view(), (self._src.view(), self._dst.view())), shape=(n, n))
-        dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True,
-                              limit=limit)
-        if not np.isfinite(dist[goal]):
-            return np.inf, np.zeros(0, dtype=np.int64)
-        path = [goal]
-        while path[-1] != start:
-            path.append(pred[path[-1]])
-        return float(dist[goal]), np.array(path[::-1], dtype=np.int64)
+        G, order = self._graph()
+        while True:
+            dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True,
+                                  limit=limit)
+            self.stats.dijkstra_runs += 1
+            if not np.isfinite(dist[goal]):
+                return np.inf, np.zeros(0, dtype=np.int64)
+            path = [goal]
+            while path[-1] != start:
+                path.append(pred[path[-1]])
+            path = np.array(path[::-1], dtype=np.int64)
+            entries = self._path_entries(G, path)
+            e = order[entries]
+            status = self._state.data[e] & _STATUS
+            pending = status == PENDING
+            if pending.any():
+                status[pending] = np.where(self._validate(e[pending]), FREE, BLOCKED)
+            blocked = status == BLOCKED  # just found, or the twin of an edge found earlier
+            if not blocked.any():
+                return float(dist[goal]), path
+            G.data[entries[blocked]] = np.inf  # delete, and search again
 
     def snapshot(self, samples: int, sample_points: np.ndarray) -> RoadmapSnapshot:
         """Copy of the roadmap for plotting."""
-        return RoadmapSnapshot(samples, self.nodes.copy(), self.edges(), self.labels.copy(),
-                               np.array(sample_points, copy=True))
+        edges, pending = self.edges()
+        return RoadmapSnapshot(samples, self.nodes.copy(), edges, self.labels.copy(),
+                               np.array(sample_points, copy=True), pending)
 
 
 # --------------------------------------------------------------------------------------------
@@ -834,7 +1062,8 @@ class Plan:
     nodes : ndarray, shape (n, D)
         Roadmap (or tree) nodes.
     edges : ndarray, shape (m, 2), int
-        Roadmap edges as node-index pairs.
+        Roadmap edges as node-index pairs (directed for MC-RRM and PRM; edges found in
+        collision are left out).
     component : ndarray, shape (n,), int
         Component C_i of each node, -1 for nodes not from a component.
     sample_points : ndarray, shape (s, D)
@@ -845,6 +1074,10 @@ class Plan:
         Slot of each node in the roadmap's time alignment (empty for RRT, which has none).
     snapshots : list of RoadmapSnapshot
         Roadmaps stored at the requested sample counts.
+    pending : ndarray, shape (m,), bool
+        Edges never collision-checked (lazy roadmaps; no shortest path needed them).
+    stats : LazyStats or None
+        Work counters of the roadmap (MC-RRM and PRM).
     """
 
     q: np.ndarray
@@ -862,6 +1095,8 @@ class Plan:
     path_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     node_times: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     snapshots: list = field(default_factory=list)
+    pending: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    stats: LazyStats | None = None
 
     @property
     def solved(self) -> bool:
@@ -902,6 +1137,10 @@ class MCRRMOptions:
         Largest number of samples processed per iteration (1: strictly sequential).
     snapshots : tuple of int
         Sample counts at which to store a :class:`RoadmapSnapshot` (0: after initialisation).
+    lazy : bool
+        Lazy validation of the RRG connection edges (see :class:`Roadmap`); the extension
+        edges, which decide whether a node exists, are always checked at once. Same result as
+        ``lazy=False`` (tested), far fewer collision checks.
     """
 
     d_max: float | None = None
@@ -916,14 +1155,15 @@ class MCRRMOptions:
     converge_rtol: float = 1e-3
     batch_max: int = 64
     snapshots: tuple = ()
+    lazy: bool = True
 
     def __post_init__(self):
-        _check_common_options(self)
+        check_roadmap_options(self)
         if not self.cov_scale > 0:
             raise ValueError(f"cov_scale: must be > 0, got {self.cov_scale}")
 
 
-def _check_common_options(o) -> None:
+def check_roadmap_options(o) -> None:
     """Validate the option fields shared by MC-RRM and PRM."""
     if o.d_max is not None and not o.d_max > 0:
         raise ValueError(f"d_max: must be > 0, got {o.d_max}")
@@ -945,6 +1185,8 @@ def _check_common_options(o) -> None:
         raise ValueError(f"converge_rtol: must be >= 0, got {o.converge_rtol}")
     if int(o.batch_max) != o.batch_max or o.batch_max < 1:
         raise ValueError(f"batch_max: must be an integer >= 1, got {o.batch_max}")
+    if not isinstance(o.lazy, (bool, np.bool_)):
+        raise ValueError(f"lazy: must be True or False, got {o.lazy!r}")
     if any(int(s) != s or s < 0 for s in o.snapshots):
         raise ValueError(f"snapshots: sample counts must be integers >= 0, got {o.snapshots}")
 
@@ -1004,7 +1246,7 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
     """
     o = options
     samples = 0
-    drawn = _Grow((problem.dim,), float)
+    drawn = GrowingArray((problem.dim,), float)
     snaps = sorted(set(int(s) for s in o.snapshots))
     snapshots = []
     best, best_path = np.inf, np.zeros(0, dtype=np.int64)
@@ -1048,11 +1290,13 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
     else:
         q, t = np.zeros((0, problem.dim)), np.zeros(0, dtype=np.int64)
         status = "no_solution"
+    edges, pending = roadmap.edges()
     return Plan(q=q, t=t, cost=float(best), status=status, history=history, samples=samples,
                 seconds=perf_counter() - clock_start, method=method,
-                nodes=roadmap.nodes.copy(), edges=roadmap.edges(),
+                nodes=roadmap.nodes.copy(), edges=edges,
                 component=roadmap.labels.astype(np.int64), sample_points=drawn.view().copy(),
-                path_nodes=best_path, node_times=roadmap.times.copy(), snapshots=snapshots)
+                path_nodes=best_path, node_times=roadmap.times.copy(), snapshots=snapshots,
+                pending=pending, stats=roadmap.stats)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1085,7 +1329,7 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
     check_endpoints(problem)
     o = options
     d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
-    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor)
+    rm = Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor, o.lazy)
 
     # Initialisation: free guide points as nodes, components C_i (Sec. 3.2.1)
     labels = guide_components(problem)
@@ -1118,7 +1362,11 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
         Xnew = Xp + step[:, None] * v
         move = dist > 1e-12 * d_max
         Xp, Xnew, parent, comp = Xp[move], Xnew[move], parent[move], comp[move]
-        ok = _edge_free(problem, Xp, Xnew)
+        # extension edges decide whether a node exists: always checked at once, the new end
+        # first (a colliding end spares the check of the segment)
+        ok = ~checked_in_collision(problem, Xnew)
+        rm.stats.segments_checked += int(np.count_nonzero(ok))
+        ok[ok] = checked_edge_free(problem, Xp[ok], Xnew[ok])
         Xnew, parent, comp = Xnew[ok], parent[ok], comp[ok]
         new = rm.add_nodes(Xnew, time_index(problem, Xnew), comp)  # k(x) (Sec. 3.2.2)
         rm.connect(new, parent)  # joins C_i and the global graph, RRG edges to any C_j

@@ -162,16 +162,55 @@ def planar_problem(T: int = 100, obstacles: Sequence[np.ndarray] | None = None,
             raise ValueError(f"obstacles[{i}]: expected shape (V>=3, 2), got {P.shape}")
     guide = guide_curve(T, height)
     cov = guide_covariances(guide, std_along, std_across)
-    prec = np.linalg.inv(cov)
-
-    def cost(Q, t):
-        d = Q - guide[t]
-        return np.einsum("ni,nij,nj->n", d, prec[t], d) + floor  # Mahalanobis² + floor
-
     return PlanningProblem(
-        lower=np.zeros(2), upper=np.ones(2), guide=guide, guide_cov=cov, cost=cost,
-        in_collision=lambda Q: points_in_polygons(Q, polygons),
-        edge_free=lambda A, B: segments_free(A, B, polygons))
+        lower=np.zeros(2), upper=np.ones(2), guide=guide, guide_cov=cov,
+        cost=MahalanobisCost(guide, cov, floor), in_collision=PolygonCollision(polygons),
+        edge_free=PolygonEdges(polygons))
+
+
+class MahalanobisCost:
+    """H(x, t) = (x - guide[t])ᵀ Σ_t⁻¹ (x - guide[t]) + floor (a picklable callable).
+
+    Parameters
+    ----------
+    guide : ndarray, shape (T, D)
+    cov : ndarray, shape (T, D, D)
+        Positive-definite covariances Σ_t.
+    floor : float
+        Added constant, > 0.
+    """
+
+    def __init__(self, guide: np.ndarray, cov: np.ndarray, floor: float):
+        self.guide = np.asarray(guide, dtype=float)
+        self.prec = np.linalg.inv(np.asarray(cov, dtype=float))
+        self.floor = float(floor)
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """H for Q (N, D) at slots t (N,), shape (N,)."""
+        d = Q - self.guide[t]
+        return np.einsum("ni,nij,nj->n", d, self.prec[t], d) + self.floor  # Mahalanobis² + floor
+
+
+class PolygonCollision:
+    """``in_collision(Q)``: points inside any of the polygons (a picklable callable)."""
+
+    def __init__(self, polygons: Sequence[np.ndarray]):
+        self.polygons = [np.asarray(P, dtype=float) for P in polygons]
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        """(N,) bool for Q (N, 2)."""
+        return points_in_polygons(Q, self.polygons)
+
+
+class PolygonEdges:
+    """``edge_free(A, B)``: segments that miss every polygon, exactly (a picklable callable)."""
+
+    def __init__(self, polygons: Sequence[np.ndarray]):
+        self.polygons = [np.asarray(P, dtype=float) for P in polygons]
+
+    def __call__(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """(M,) bool for A, B (M, 2)."""
+        return segments_free(A, B, self.polygons)
 
 
 def grid_optimum(problem: PlanningProblem, n: int = 151, radius: float = 0.04) -> Plan:

@@ -129,3 +129,12 @@ def test_figure5_mcrrm_below_prm(problem):
         at_1k.append((cost_at(mc, 1000), cost_at(prm, 1000)))
     mc_1k, prm_1k = np.median(at_1k, axis=0)
     assert mc_1k < prm_1k, at_1k
+
+
+def test_prm_lazy_and_eager_agree(problem):
+    """PRM with lazy edge validation has the eager PRM's anytime costs, with far fewer checks."""
+    lazy = plan_prm(problem, PRMOptions(max_samples=2000), rng=3)
+    eager = plan_prm(problem, PRMOptions(max_samples=2000, lazy=False), rng=3)
+    assert [h[:2] for h in lazy.history] == [h[:2] for h in eager.history]
+    assert densely_free(problem, lazy.q)
+    assert lazy.stats.segments_checked < eager.stats.segments_checked / 10

@@ -384,3 +384,54 @@ def test_dijkstra_schedule_hits_the_decades():
     assert list(s[:11]) == list(range(0, 1001, 100))
     assert {1000, 10_000, 100_000} <= set(s.tolist()) and len(s) == 31
     assert list(dijkstra_schedule(100, 250)) == [0, 100, 200, 250]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lazy_and_eager_validation_give_the_same_costs(problem, seed):
+    """Lazy edge validation returns the eager roadmap's shortest path cost at every checkpoint."""
+    lazy = plan_mcrrm(problem, MCRRMOptions(max_samples=3000), rng=seed)
+    eager = plan_mcrrm(problem, MCRRMOptions(max_samples=3000, lazy=False), rng=seed)
+    assert [h[:2] for h in lazy.history] == [h[:2] for h in eager.history]
+    assert np.array_equal(lazy.nodes, eager.nodes)  # node creation never depends on them
+    assert densely_free(problem, lazy.q)
+    # far fewer segments checked, some pending edges never needed, none of them used
+    assert lazy.stats.segments_checked < eager.stats.segments_checked / 5
+    assert lazy.pending.any() and not eager.pending.any()
+    used = set(zip(lazy.path_nodes[:-1], lazy.path_nodes[1:]))
+    assert not used & set(map(tuple, lazy.edges[lazy.pending]))
+    # the eager roadmap's free edges are exactly the lazy one's non-blocked, checked ones plus
+    # its pending ones that are free
+    pend = lazy.edges[lazy.pending]
+    free = problem.edge_free(lazy.nodes[pend[:, 0]], lazy.nodes[pend[:, 1]])
+    lazy_free = set(map(tuple, lazy.edges[~lazy.pending])) | set(map(tuple, pend[free]))
+    assert lazy_free == set(map(tuple, eager.edges))
+
+
+def test_lazy_validation_deletes_an_edge_through_the_obstacle():
+    """A pending edge across the obstacle on the first shortest path is checked and deleted."""
+    from dgmp.mcrrm import BLOCKED, FREE, Roadmap
+    p = planar_problem(obstacles=[np.array([[0.45, 0.3], [0.55, 0.3], [0.55, 0.7],
+                                            [0.45, 0.7]])], T=20, height=0.0)
+    rm = Roadmap(p, d_max=1.0, radius=1.0, k_factor=None, lazy=True)
+    ids = rm.add_nodes(p.guide[[0, -1]], np.array([0, p.T - 1]), -1)
+    detour = np.array([[0.5, 0.9]])
+    rm.connect(ids)                                   # start -> goal straight, pending
+    mid = rm.add_nodes(detour, [p.T // 2], -1)
+    rm.connect(mid)                                   # start -> detour -> goal, pending
+    cost, path = rm.shortest_path(int(ids[0]), int(ids[1]))
+    assert list(path) == [0, 2, 1] and np.isfinite(cost)
+    status = rm.status
+    src, dst = rm._src.view(), rm._dst.view()
+    straight = np.flatnonzero((src == 0) & (dst == 1))
+    assert len(straight) == 1 and status[straight[0]] == BLOCKED
+    assert rm.stats.dijkstra_runs == 2 and rm.stats.segments_checked == 3
+    assert np.all(status[(src == 0) & (dst == 2)] == FREE)
+
+
+def test_planar_problem_pickles(problem):
+    """The planar problem pickles (no lambdas) and plans identically after a round trip."""
+    import pickle
+    again = pickle.loads(pickle.dumps(problem))
+    a = plan_mcrrm(problem, MCRRMOptions(max_samples=300), rng=0)
+    b = plan_mcrrm(again, MCRRMOptions(max_samples=300), rng=0)
+    assert a.cost == b.cost and np.array_equal(a.q, b.q)

@@ -1,0 +1,485 @@
+"""The execution phase for the robot: planning problem, methods, timed trajectory, plan files.
+
+This module glues the learned task model (:mod:`dgmp.model`), its guiding path
+(:mod:`dgmp.guide`) and the fast collision checker (:mod:`dgmp.collision`) to the planners,
+which work on an abstract :class:`~dgmp.mcrrm.PlanningProblem` (:mod:`dgmp.mcrrm`,
+:mod:`dgmp.baselines`), and turns a plan into a joint trajectory the simulator can execute.
+
+Data flow (Sec. 3.2)::
+
+    TaskModel, Scene --build_problem--> PlanningProblem --plan_problem--> Plan
+    (plan = build_problem + plan_problem)                  Plan --timed_trajectory--> (t, q)
+                                                           (t, q) --write_plan_csv--> PLAN.csv
+
+:func:`anytime_figures` summarises an anytime run (time to the first solution, cost at 1k,
+10k and 100k samples, samples per second) for the benchmark and the book.
+
+Choices the paper leaves open
+-----------------------------
+* **Cost floor.** The learned H(θ, t) is a sum of squared Mahalanobis distances and is 0 where
+  a configuration matches every learned mean at once (a model whose means are mutually
+  consistent, e.g. one built by hand from a single path, has H = 0 all along its guiding path;
+  a learned one is > 0 but can come arbitrarily close). MC-RRM needs strictly positive edge
+  costs (Sec. 3.2.1: no motion may be free, or level edges and detours would cost nothing),
+  so the planners see ``H + cost_floor`` with ``cost_floor = 0.01`` by default. That is
+  1/2400 of the mean of H at a demonstrated configuration of a sugar model (E[χ²] = 24 for
+  its 24 feature dimensions), so it changes a path's cost by 0.01 per executed step; a plan's
+  cost includes it ((K - 1) · cost_floor for K executed configurations).
+* **Edge-check resolution.** ``edge_free`` checks every straight C-space segment at points no
+  more than ``edge_step = 0.02`` rad apart in any joint (``Checker.edge_free``), each with
+  the checker's 1 mm margin. The executed trajectory stays on exactly those segments
+  (:func:`timed_trajectory` only inserts points on them), but its configurations generally
+  lie between the checked ones: the margin and the checker's conservative sphere cover make
+  that safe in practice (``tests/test_planning.py`` checks every executed configuration with
+  PyBullet), not by proof.
+* **Timing.** A plan's ``t`` are aligned slot indices (``mcrrm.Plan``). Executing it, each
+  step from q_k to q_{k+1} takes n_k · dt seconds with
+  n_k = max(t_{k+1} - t_k, 1, ceil(max_j |Δq_j| / (v_max dt))): the demonstrated pace (one slot
+  per dt, ``model.dt``), at least one dt for a step that stays in its slot (a level edge), and
+  stretched where a joint would exceed ``v_max`` (default 2 rad/s, our assumption of a
+  moderate arm speed; the paper gives none). The n_k - 1 configurations inside a step are linear interpolations
+  on the planned segment, so the timed trajectory is sampled at exactly dt and never leaves the
+  checked segments.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from dgmp import robot
+from dgmp.baselines import PRMOptions, RRTOptions, plan_mean, plan_prm, plan_rrt
+from dgmp.collision import Checker
+from dgmp.guide import guiding_path
+from dgmp.mcrrm import MCRRMOptions, Plan, PlanningProblem, plan_mcrrm
+
+__all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "FlooredCost",
+           "CheckerCollision", "CheckerEdges", "build_problem", "plan", "plan_problem",
+           "timed_trajectory", "anytime_figures", "write_plan_csv", "read_plan_csv"]
+
+COST_FLOOR = 0.01
+"""Constant added to H(θ, t): every edge cost strictly positive (see the module docstring)."""
+EDGE_STEP = 0.02
+"""Largest joint change between checked configurations of an edge, radians."""
+MAX_JOINT_SPEED = 2.0
+"""Joint speed limit of an executed trajectory, rad/s."""
+METHODS = ("mcrrm", "prm", "rrt", "mean")
+"""Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
+
+
+class FlooredCost:
+    """``H(Q, t) + floor``: the learned cost metric with a strictly positive floor.
+
+    A small callable class (not a lambda) so that a :class:`PlanningProblem` pickles.
+
+    Parameters
+    ----------
+    H : callable
+        ``H(Q (N, 6), t (N,)) -> (N,)``, >= 0 (a :class:`dgmp.model.CostMetric`).
+    floor : float
+        Added constant, > 0.
+    """
+
+    def __init__(self, H, floor: float = COST_FLOOR):
+        if not floor > 0:
+            raise ValueError(f"cost_floor: must be > 0, got {floor}")
+        self.H = H
+        self.floor = float(floor)
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """H(Q, t) + floor, shape (N,)."""
+        return self.H(Q, t) + self.floor
+
+
+class CheckerCollision:
+    """``in_collision(Q) -> (N,) bool`` of a :class:`dgmp.collision.Checker` (picklable)."""
+
+    def __init__(self, checker: Checker):
+        self.checker = checker
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        """True where a configuration of Q (N, 6) may be in contact."""
+        return self.checker.in_collision(Q)
+
+
+class CheckerEdges:
+    """``edge_free(A, B) -> (M,) bool`` of a :class:`dgmp.collision.Checker` at a fixed step.
+
+    Parameters
+    ----------
+    checker : Checker
+    step : float
+        Largest joint change between checked configurations, radians.
+    """
+
+    def __init__(self, checker: Checker, step: float = EDGE_STEP):
+        if not step > 0:
+            raise ValueError(f"edge_step: must be > 0, got {step}")
+        self.checker = checker
+        self.step = float(step)
+
+    def __call__(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """True where the segment A[i]-B[i] (both (M, 6)) is free at resolution ``step``."""
+        return self.checker.edge_free(A, B, self.step)
+
+
+def build_problem(model, scene, checker: Checker | None = None, *,
+                  cost_floor: float = COST_FLOOR, edge_step: float = EDGE_STEP,
+                  guide: np.ndarray | None = None) -> PlanningProblem:
+    """The robot's planning problem for a learned model in an execution scene (Sec. 3.2).
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        The learned task model (T slots).
+    scene : dgmp.scene.Scene
+        The execution scene; must hold every landmark of the model.
+    checker : Checker, optional
+        A collision checker of ``scene`` for the model's tool (built when omitted; it must
+        be of this very scene, which is not checked).
+    cost_floor : float
+        Constant added to H (see the module docstring), > 0.
+    edge_step : float
+        Edge-check resolution, radians.
+    guide : ndarray, shape (T, 6), optional
+        A precomputed guiding path (default ``guide.guiding_path(H)``).
+
+    Returns
+    -------
+    PlanningProblem
+        Joint limits ``robot.LOWER/UPPER``; guide = argmin_θ H(θ, t) per slot (Sec. 3.2.2);
+        guide_cov = ``model.joint_cov`` (T, 6, 6), the regularised joint covariances;
+        cost = H + cost_floor; collision callables from the checker.
+
+    Raises
+    ------
+    ValueError
+        If the scene lacks a landmark of the model (naming it), the checker's tool differs from
+        the model's, or an argument is invalid.
+    """
+    H = model.cost(scene)  # raises ValueError naming a missing landmark
+    if checker is None:
+        checker = Checker(scene, model.tool)
+    elif checker.tool.name != robot.get_tool(model.tool).name:
+        raise ValueError(f"checker: built for tool {checker.tool.name!r}, the model uses "
+                         f"{model.tool!r}")
+    path = guiding_path(H) if guide is None else np.asarray(guide, dtype=float)
+    if path.shape != (model.T, len(robot.JOINT_NAMES)):
+        raise ValueError(f"guide: expected shape ({model.T}, 6), got {path.shape}")
+    cov = model.joint_cov
+    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+    return PlanningProblem(lower=robot.LOWER, upper=robot.UPPER, guide=path, guide_cov=cov,
+                           cost=FlooredCost(H, cost_floor), in_collision=CheckerCollision(checker),
+                           edge_free=CheckerEdges(checker, edge_step))
+
+
+def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int = 100_000,
+                 seed: int | np.random.Generator | None = 0, seconds: float | None = None,
+                 **options) -> Plan:
+    """Run one planning method on a built problem.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    method : str
+        ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"prm"``, ``"rrt"`` or ``"mean"``
+        (:mod:`dgmp.baselines`).
+    samples : int
+        Sample budget (ignored by ``"mean"``).
+    seed : int or numpy.random.Generator or None
+        Random source of the sampling planners.
+    seconds : float, optional
+        Wall-clock cap (makes the result machine-dependent).
+    **options
+        Further fields of the method's options (``MCRRMOptions``, ``PRMOptions``,
+        ``RRTOptions``), e.g. ``converge_window=5000`` or ``lazy=False``.
+
+    Returns
+    -------
+    Plan
+        Status "no_solution" (not an exception) when the budget ran out.
+
+    Raises
+    ------
+    ValueError
+        An unknown method or option, or a start or goal in collision (sampling planners).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    if method == "mean":
+        if options:
+            raise ValueError(f"options: the mean baseline takes none, got {sorted(options)}")
+        return plan_mean(problem)
+    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm), "prm": (PRMOptions, plan_prm),
+             "rrt": (RRTOptions, plan_rrt)}
+    kind, run = kinds[method]
+    known = set(kind.__dataclass_fields__)
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"options: {unknown} are not options of method {method!r} "
+                         f"(known: {sorted(known)})")
+    return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
+
+
+def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
+         seed: int | np.random.Generator | None = 0, seconds: float | None = None,
+         checker: Checker | None = None, **options) -> Plan:
+    """Plan the task of ``model`` in ``scene`` with one method (the execution phase, Sec. 3.2).
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+    scene : dgmp.scene.Scene
+    method : str
+        One of :data:`METHODS`.
+    samples : int
+        Sample budget (the paper's 100,000 by default).
+    seed : int or numpy.random.Generator or None
+    seconds : float, optional
+        Wall-clock cap.
+    checker : Checker, optional
+        A collision checker of ``scene`` (built when omitted).
+    **options
+        Passed to the method's options (see :func:`plan_problem`).
+
+    Returns
+    -------
+    Plan
+        On the aligned time axis; :func:`timed_trajectory` makes it executable.
+
+    Raises
+    ------
+    ValueError
+        Scene lacking a model landmark, start or goal in collision, unknown method or option.
+    """
+    problem = build_problem(model, scene, checker)
+    return plan_problem(problem, method, samples, seed, seconds, **options)
+
+
+def timed_trajectory(plan: Plan, dt: float, max_speed: float = MAX_JOINT_SPEED
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The executable joint trajectory of a plan, sampled every ``dt`` seconds.
+
+    Step k, from ``plan.q[k]`` to ``plan.q[k+1]``, takes n_k = max(Δslot_k, 1,
+    ceil(max_j |Δq_kj| / (max_speed · dt))) periods of dt (see the module docstring): the
+    demonstrated pace, at least one period per step, no joint faster than ``max_speed``.
+    The configurations inside a step are evenly spaced on its straight segment.
+
+    Parameters
+    ----------
+    plan : Plan
+        A solved plan (``plan.t`` non-decreasing slot indices).
+    dt : float
+        Seconds per aligned slot (``model.dt``), > 0.
+    max_speed : float
+        Joint speed limit, rad/s, > 0.
+
+    Returns
+    -------
+    t : ndarray, shape (K,)
+        Seconds, ``dt * arange(K)``.
+    q : ndarray, shape (K, D)
+        Radians; passes through every ``plan.q[k]``; consecutive rows differ by at most
+        ``max_speed * dt`` in every joint.
+
+    Raises
+    ------
+    ValueError
+        For an unsolved plan, a non-positive dt or speed, or slots that decrease.
+    """
+    if not plan.solved or len(plan.q) == 0:
+        raise ValueError(f"plan: status {plan.status!r}, there is no trajectory to time")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
+    if not (math.isfinite(max_speed) and max_speed > 0):
+        raise ValueError(f"max_speed: must be a finite number > 0, got {max_speed!r}")
+    q = np.asarray(plan.q, dtype=float)
+    slots = np.asarray(plan.t, dtype=np.int64)
+    if slots.shape != (len(q),):
+        raise ValueError(f"plan.t: expected shape ({len(q)},), got {slots.shape}")
+    dslot = np.diff(slots)
+    if np.any(dslot < 0):
+        k = int(np.flatnonzero(dslot < 0)[0])
+        raise ValueError(f"plan.t: slots decrease at step {k} ({slots[k]} -> {slots[k + 1]})")
+    if len(q) == 1:
+        return np.zeros(1), q.copy()
+    dq = np.abs(np.diff(q, axis=0)).max(axis=1)
+    speed_steps = np.ceil(dq / (max_speed * dt) * (1 - 1e-12)).astype(np.int64)
+    n = np.maximum(np.maximum(dslot, 1), speed_steps)        # periods of dt per step
+    step = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    frac = (np.arange(step.size) - first[step] + 1) / n[step]  # 1/n_k .. 1 within step k
+    out = np.vstack([q[:1], q[step] + frac[:, None] * (q[step + 1] - q[step])])
+    out[1:][frac == 1.0] = q[step[frac == 1.0] + 1]             # the plan's points exactly
+    return dt * np.arange(len(out)), out
+
+
+def anytime_figures(plan: Plan, marks=(1_000, 10_000, 100_000), rtol: float = 0.01) -> dict:
+    """Figures of an anytime run, for benchmarks and the book: speed and cost at sample counts.
+
+    Parameters
+    ----------
+    plan : Plan
+        A plan with a history of (samples, best cost, seconds).
+    marks : sequence of int
+        Sample counts to report (each a Dijkstra checkpoint of the default schedule).
+    rtol : float
+        ``converged_s`` is the first time the cost was within ``rtol`` of the final cost.
+
+    Returns
+    -------
+    dict
+        ``method``, ``status``, ``samples``, ``seconds``, ``samples_per_s``,
+        ``first_solution_s`` and ``first_solution_samples`` (None when unsolved),
+        ``converged_s``, ``cost``, and per mark m (written 1k, 10k, 100k): ``cost_<m>`` (the
+        best cost with at most m samples; None when the run stopped earlier; inf when no
+        solution yet) and ``seconds_<m>`` (the planning time when m samples were reached, None
+        when no solution existed then: the history starts at the first solution).
+    """
+    hist = list(plan.history)
+    out = {"method": plan.method, "status": plan.status, "samples": int(plan.samples),
+           "seconds": float(plan.seconds),
+           "samples_per_s": plan.samples / plan.seconds if plan.seconds > 0 else None,
+           "first_solution_s": hist[0][2] if hist else None,
+           "first_solution_samples": int(hist[0][0]) if hist else None,
+           "cost": float(plan.cost), "converged_s": None}
+    if hist:
+        final = hist[-1][1]
+        out["converged_s"] = next(sec for s, c, sec in hist if c <= (1 + rtol) * final)
+    for m in marks:
+        name = f"{m // 1000}k" if m % 1000 == 0 else str(m)
+        if plan.samples < m:
+            out[f"cost_{name}"] = out[f"seconds_{name}"] = None
+            continue
+        before = [(c, sec) for s, c, sec in hist if s <= m]
+        out[f"cost_{name}"] = float(before[-1][0]) if before else float("inf")
+        at = [sec for s, _, sec in hist if s == m]  # recorded once a solution exists
+        out[f"seconds_{name}"] = at[0] if at else None
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Plan files
+# --------------------------------------------------------------------------------------------
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_plan_csv(path, t: np.ndarray, q: np.ndarray) -> Path:
+    """Write a timed joint trajectory as ``PLAN.csv``, atomically.
+
+    Header ``t,<joint names>`` (``robot.JOINT_NAMES``), one row per configuration; t in
+    seconds with 6 decimals, joint angles in radians with 9 (every joint limit has fewer, so
+    a value within the limits stays within them).
+
+    Parameters
+    ----------
+    path : str or Path
+    t : ndarray, shape (K,)
+        Seconds, strictly increasing.
+    q : ndarray, shape (K, 6)
+        Radians.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != len(robot.JOINT_NAMES) or len(q) == 0:
+        raise ValueError(f"q: expected shape (K, {len(robot.JOINT_NAMES)}) with K >= 1, "
+                         f"got {q.shape}")
+    if t.shape != (len(q),):
+        raise ValueError(f"t: expected shape ({len(q)},), got {t.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+        raise ValueError("t/q: contain NaN or infinite values")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("t: times must increase strictly")
+    lines = [",".join(("t",) + tuple(robot.JOINT_NAMES))]
+    lines += [f"{ti:.6f}," + ",".join(f"{v:.9f}" for v in qi) for ti, qi in zip(t, q)]
+    _atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def read_plan_csv(path) -> tuple[np.ndarray, np.ndarray]:
+    """Read and validate a ``PLAN.csv`` written by :func:`write_plan_csv` (or by hand).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    t : ndarray, shape (K,)
+        Seconds, strictly increasing.
+    q : ndarray, shape (K, 6)
+        Radians, in the order of ``robot.JOINT_NAMES`` (the columns may come in any order).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the row (1-based, the header is row 1) or column: a missing file,
+        a header that is not ``t`` plus each joint name once, a row with the wrong number of
+        fields, a value that is not a finite number, times that do not increase, an angle
+        outside the joint limits (1e-9 rad tolerance), fewer than 2 rows.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the plan file ({exc})") from None
+    rows = [line.split(",") for line in text.splitlines() if line.strip()]
+    if not rows:
+        raise ValueError(f"{path}: empty file, expected a header "
+                         f"'t,{','.join(robot.JOINT_NAMES)}'")
+    header = [h.strip() for h in rows[0]]
+    if header[0] != "t":
+        raise ValueError(f"{path}: row 1, column 1: expected 't' (seconds), got {header[0]!r}")
+    unknown = [h for h in header[1:] if h not in robot.JOINT_NAMES]
+    missing = [j for j in robot.JOINT_NAMES if j not in header]
+    if unknown or missing or len(set(header)) != len(header):
+        raise ValueError(f"{path}: row 1: header {header} must be 't' and each of "
+                         f"{list(robot.JOINT_NAMES)} once (unknown {unknown}, missing {missing})")
+    data = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ValueError(f"{path}: row {i} has {len(row)} fields, expected {len(header)}")
+        for k, value in enumerate(row):
+            try:
+                data[i - 2, k] = float(value)
+            except ValueError:
+                raise ValueError(f"{path}: row {i}, column '{header[k]}': not a number "
+                                 f"({value.strip()!r})") from None
+            if not math.isfinite(data[i - 2, k]):
+                raise ValueError(f"{path}: row {i}, column '{header[k]}': {value.strip()} is "
+                                 "not a finite number")
+    if len(data) < 2:
+        raise ValueError(f"{path}: {len(data)} configuration row(s); a plan needs at least 2")
+    t = data[:, 0]
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise ValueError(f"{path}: row {bad[0] + 3}, column 't': {t[bad[0] + 1]} does not "
+                         f"increase (previous {t[bad[0]]})")
+    q = data[:, [header.index(j) for j in robot.JOINT_NAMES]]
+    tol = 1e-9
+    for k, name in enumerate(robot.JOINT_NAMES):
+        out = np.flatnonzero((q[:, k] < robot.LOWER[k] - tol) | (q[:, k] > robot.UPPER[k] + tol))
+        if out.size:
+            raise ValueError(f"{path}: row {out[0] + 2}, column '{name}': {q[out[0], k]} is "
+                             f"outside the joint limits [{robot.LOWER[k]}, {robot.UPPER[k]}]")
+    return t, np.clip(q, robot.LOWER, robot.UPPER)

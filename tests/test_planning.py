@@ -1,0 +1,289 @@
+"""Tests of the execution-phase glue (dgmp.planning): the robot's planning problem, planning in
+the sugar scene with and without the jar, timed trajectories and plan files (Sec. 3.2)."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+import planning_fixtures as pf
+from dgmp import planning, robot, tasks
+from dgmp.collision import Checker
+from dgmp.mcrrm import Plan, guide_components, trajectory_cost
+from dgmp.scene import Obstacle, Pose
+from dgmp.sim import World
+
+T = 200
+
+
+@pytest.fixture(scope="module")
+def model():
+    return pf.hand_model(pf.carry_path(T))
+
+
+@pytest.fixture(scope="module")
+def jar_problem(model):
+    return planning.build_problem(model, pf.jar_scene())
+
+
+@pytest.fixture(scope="module")
+def jar_plan(jar_problem):
+    return planning.plan_problem(jar_problem, "mcrrm", samples=600, seed=0)
+
+
+def slot_plan(q, t):
+    """A bare solved Plan with executed configurations q and slots t."""
+    q = np.asarray(q, dtype=float)
+    return Plan(q=q, t=np.asarray(t), cost=1.0, status="solved", history=[], samples=0,
+                seconds=0.0, method="test", nodes=q, edges=np.zeros((0, 2), int),
+                component=np.full(len(q), -1), sample_points=np.zeros((0, q.shape[1])))
+
+
+# --- the planning problem ------------------------------------------------------------------
+
+def test_fixture_path_is_free_and_the_jar_blocks_its_middle(model):
+    """The hand-built carry is free in the nominal scene; the jar cuts it, start and goal free."""
+    path = pf.carry_path(T)
+    assert not Checker(tasks.nominal_scene("sugar"), "spoon").in_collision(path).any()
+    hit = Checker(pf.jar_scene(), "spoon").in_collision(path)
+    assert hit[T // 2] and not hit[0] and not hit[-1]
+    H = model.cost(tasks.nominal_scene("sugar"))
+    assert np.allclose(H(path, np.arange(T)), 0.0, atol=1e-9)
+
+
+def test_build_problem_fields(model, jar_problem):
+    """Guide = argmin H per slot, guide_cov = the model's joint covariances, cost = H + floor."""
+    p = jar_problem
+    assert np.allclose(p.guide, pf.carry_path(T), atol=1e-6)  # H = 0 there: the minimiser
+    assert np.allclose(p.guide_cov, model.joint_cov)
+    assert np.array_equal(p.lower, robot.LOWER) and np.array_equal(p.upper, robot.UPPER)
+    rng = np.random.default_rng(0)
+    Q = p.guide[rng.integers(0, T, 50)] + rng.normal(0, 0.05, (50, 6))
+    t = rng.integers(0, T, 50)
+    H = model.cost(pf.jar_scene())
+    assert np.allclose(p.cost(Q, t), H(Q, t) + planning.COST_FLOOR)
+    assert np.all(p.cost(p.guide, np.arange(T)) >= planning.COST_FLOOR)
+    assert len(set(guide_components(p)) - {-1}) == 2
+
+
+def test_problem_pickles(jar_problem):
+    """The robot's planning problem survives pickle (no lambdas) and answers the same."""
+    again = pickle.loads(pickle.dumps(jar_problem))
+    rng = np.random.default_rng(1)
+    Q = jar_problem.guide[rng.integers(0, T, 200)] + rng.normal(0, 0.1, (200, 6))
+    t = rng.integers(0, T, 200)
+    assert np.array_equal(again.in_collision(Q), jar_problem.in_collision(Q))
+    assert np.array_equal(again.cost(Q, t), jar_problem.cost(Q, t))
+    A, B = Q[:100], Q[100:]
+    assert np.array_equal(again.edge_free(A, B), jar_problem.edge_free(A, B))
+
+
+def test_scene_lacking_a_model_landmark_is_refused(model):
+    """A scene without the cup (a landmark of the model) raises ValueError naming it."""
+    sc = tasks.nominal_scene("sugar")
+    lacking = type(sc)(sc.task, {k: v for k, v in sc.landmarks.items() if k != "cup"},
+                       sc.obstacles, sc.table)
+    with pytest.raises(ValueError, match="cup"):
+        planning.build_problem(model, lacking)
+    with pytest.raises(ValueError, match="cup"):
+        planning.plan(model, lacking, samples=10)
+
+
+def test_checker_for_another_tool_is_refused(model):
+    """A checker built for the towel cannot plan the spoon model."""
+    sc = tasks.nominal_scene("sugar")
+    with pytest.raises(ValueError, match="checker"):
+        planning.build_problem(model, sc, Checker(sc, "towel"))
+
+
+def test_start_or_goal_in_collision_is_refused(model):
+    """A ball at the spoon tip of the start (or goal) raises ValueError naming which."""
+    path = pf.carry_path(T)
+    tips = robot.tool_points(path[[0, -1]], "spoon")[:, 1]
+    for tip, which in zip(tips, ("start", "goal")):
+        ball = Obstacle("sphere", Pose(tip), {"radius": 0.015}, "ball")
+        scene = tasks.nominal_scene("sugar").with_obstacles(ball)
+        for method in ("mcrrm", "prm", "rrt"):
+            with pytest.raises(ValueError, match=which):
+                planning.plan(model, scene, method, samples=10)
+
+
+def test_unknown_method_and_option_are_refused(jar_problem):
+    """plan_problem names an unknown method or an option the method does not have."""
+    with pytest.raises(ValueError, match="method"):
+        planning.plan_problem(jar_problem, "rrt*")
+    with pytest.raises(ValueError, match="cov_scale"):
+        planning.plan_problem(jar_problem, "prm", samples=10, cov_scale=2.0)
+
+
+# --- planning ------------------------------------------------------------------------------
+
+def test_no_obstacle_returns_the_guiding_path_at_once(model):
+    """In the nominal scene MC-RRM returns the guiding path after 0 samples, cost (T-1)·floor."""
+    plan = planning.plan(model, tasks.nominal_scene("sugar"), samples=100_000)
+    assert plan.status == "solved" and plan.samples == 0
+    assert np.allclose(plan.q, pf.carry_path(T), atol=1e-6)
+    assert plan.cost == pytest.approx((T - 1) * planning.COST_FLOOR, rel=1e-6)
+    assert plan.seconds < 60  # "almost at once": no sampling happened (the time is reported)
+
+
+def test_jar_plan_is_collision_free_under_pybullet(model, jar_problem, jar_plan):
+    """Around the jar the executed trajectory never touches anything in PyBullet; the guide does."""
+    assert jar_plan.status == "solved"
+    t, q = planning.timed_trajectory(jar_plan, model.dt)
+    assert np.allclose(q[0], jar_problem.guide[0]) and np.allclose(q[-1], jar_problem.guide[-1])
+    assert np.abs(np.diff(q, axis=0)).max() <= planning.MAX_JOINT_SPEED * model.dt + 1e-12
+    with World(pf.jar_scene(), "spoon") as world:
+        assert world.in_collision(jar_problem.guide).any()  # negative control
+        assert not world.in_collision(q).any()
+
+
+def test_jar_plan_anytime_cost_never_increases(jar_problem, jar_plan):
+    """The anytime history never increases and ends at the plan's cost, its trajectory cost."""
+    s, c, sec = map(np.array, zip(*jar_plan.history))
+    assert len(s) >= 2 and np.all(np.diff(s) > 0) and np.all(np.diff(c) <= 0)
+    assert c[-1] == jar_plan.cost and np.all(np.diff(sec) >= 0)
+    assert jar_plan.cost == pytest.approx(trajectory_cost(jar_problem, jar_plan.q, jar_plan.t),
+                                          rel=1e-9)
+    assert jar_plan.cost > (T - 1) * planning.COST_FLOOR  # the detour costs more than the guide
+
+
+def test_lazy_and_eager_agree_on_the_robot(jar_problem, jar_plan):
+    """Lazy and eager edge validation give the same anytime costs on the robot (seed 0)."""
+    eager = planning.plan_problem(jar_problem, "mcrrm", samples=600, seed=0, lazy=False)
+    assert [h[:2] for h in eager.history] == [h[:2] for h in jar_plan.history]
+    assert jar_plan.stats.segments_checked < eager.stats.segments_checked / 3
+
+
+@pytest.mark.parametrize("method", ["prm", "rrt"])
+def test_baseline_plans_are_collision_free_under_pybullet(model, jar_problem, method):
+    """PRM (lazy) and RRT-Connect plans around the jar are free in PyBullet when executed."""
+    plan = planning.plan_problem(jar_problem, method, samples=600, seed=0)
+    assert plan.status == "solved"
+    t, q = planning.timed_trajectory(plan, model.dt)
+    with World(pf.jar_scene(), "spoon") as world:
+        assert not world.in_collision(q).any()
+
+
+def test_figure5_mcrrm_below_prm_on_the_robot(jar_problem, jar_plan):
+    """At equal samples (600, seed 0) MC-RRM's cost is far below PRM's around the jar."""
+    prm = planning.plan_problem(jar_problem, "prm", samples=600, seed=0)
+    assert prm.status == "solved" and jar_plan.cost < prm.cost / 5
+
+
+def test_no_solution_within_budget(model):
+    """With a budget too small to get around the jar every sampling method reports no_solution."""
+    for method, samples in (("mcrrm", 0), ("prm", 0), ("rrt", 0)):
+        plan = planning.plan(model, pf.jar_scene(), method, samples=samples, seed=0)
+        assert plan.status == "no_solution" and plan.cost == np.inf and len(plan.q) == 0
+        with pytest.raises(ValueError, match="no_solution"):
+            planning.timed_trajectory(plan, model.dt)
+
+
+def test_mean_method_is_the_guide(model):
+    """method='mean' executes the guiding path as it is, even through the jar."""
+    plan = planning.plan(model, pf.jar_scene(), "mean")
+    assert plan.status == "solved" and np.allclose(plan.q, pf.carry_path(T), atol=1e-6)
+    assert np.array_equal(plan.t, np.arange(T))
+
+
+def test_anytime_figures(jar_plan):
+    """anytime_figures reads first solution, costs at sample marks and speed off the history."""
+    f = planning.anytime_figures(jar_plan, marks=(100, 600, 1000))
+    s, c, sec = map(np.array, zip(*jar_plan.history))
+    assert f["first_solution_samples"] == s[0] and f["first_solution_s"] == sec[0]
+    assert f["cost_100"] == c[s <= 100][-1] and f["cost_600"] == jar_plan.cost
+    assert f["seconds_600"] == sec[-1] and f["cost_1k"] is None  # the run stopped at 600
+    assert f["samples_per_s"] == pytest.approx(600 / jar_plan.seconds)
+    assert f["converged_s"] <= sec[-1] and c[sec == f["converged_s"]][0] <= 1.01 * c[-1]
+
+
+# --- timed trajectories --------------------------------------------------------------------
+
+def test_timed_trajectory_known_answer():
+    """Slots set the pace, a level step takes one dt, a fast step is stretched to the limit."""
+    q = np.zeros((4, 6))
+    q[1, 0] = 0.01   # slot 0 -> 2: two periods
+    q[2, 0] = 0.02   # level step (slot 2 -> 2): one period
+    q[3, 0] = 0.32   # slot 2 -> 3 but 0.3 rad: at 2 rad/s and dt 0.05, three periods
+    t, out = planning.timed_trajectory(slot_plan(q, [0, 2, 2, 3]), dt=0.05, max_speed=2.0)
+    assert np.allclose(t, 0.05 * np.arange(7))
+    assert np.allclose(out[:, 0], [0.0, 0.005, 0.01, 0.02, 0.12, 0.22, 0.32])
+    assert np.all(out[:, 1:] == 0)
+
+
+def test_timed_trajectory_properties(jar_plan):
+    """The timed trajectory passes through every planned configuration, at most v_max·dt apart."""
+    dt = 0.02
+    t, q = planning.timed_trajectory(jar_plan, dt, max_speed=1.0)
+    assert np.allclose(np.diff(t), dt)
+    assert np.abs(np.diff(q, axis=0)).max() <= 1.0 * dt + 1e-12
+    d = np.abs(q[:, None, :] - jar_plan.q[None, :, :]).max(axis=2)
+    assert np.all(d.min(axis=0) == 0)  # every plan point appears exactly
+    assert len(q) >= jar_plan.t[-1] + 1  # no faster than the demonstrated pace
+
+
+def test_timed_trajectory_refuses_bad_input(jar_plan):
+    """Bad dt, bad speed or decreasing slots raise ValueError naming them."""
+    with pytest.raises(ValueError, match="dt"):
+        planning.timed_trajectory(jar_plan, 0.0)
+    with pytest.raises(ValueError, match="max_speed"):
+        planning.timed_trajectory(jar_plan, 0.02, max_speed=-1.0)
+    with pytest.raises(ValueError, match="slots decrease"):
+        planning.timed_trajectory(slot_plan(np.zeros((3, 6)), [0, 2, 1]), 0.02)
+
+
+# --- plan files ----------------------------------------------------------------------------
+
+def test_plan_csv_round_trip(tmp_path, model, jar_plan):
+    """write_plan_csv then read_plan_csv gives the trajectory back (9 decimals), no temp files."""
+    t, q = planning.timed_trajectory(jar_plan, model.dt)
+    path = planning.write_plan_csv(tmp_path / "sub" / "plan.csv", t, q)
+    assert path.read_text().splitlines()[0] == "t," + ",".join(robot.JOINT_NAMES)
+    t2, q2 = planning.read_plan_csv(path)
+    assert np.allclose(t2, t, atol=5e-7) and np.allclose(q2, q, atol=5e-10)
+    assert [p.name for p in path.parent.iterdir()] == ["plan.csv"]
+
+
+def _csv(rows):
+    return "\n".join(",".join(str(v) for v in r) for r in rows) + "\n"
+
+
+HEADER = ["t", *robot.JOINT_NAMES]
+GOOD = [[0.0, 0.1, 0.2, 0.0, 0.3, 0.5, 0.0], [0.05, 0.1, 0.2, 0.0, 0.3, 0.5, 0.1]]
+
+
+@pytest.mark.parametrize("rows, message", [
+    ([], "empty file"),
+    ([["time", *robot.JOINT_NAMES], *GOOD], "row 1, column 1"),
+    ([["t", *robot.JOINT_NAMES[:-1]], *[r[:-1] for r in GOOD]], "missing"),
+    ([[*HEADER, "LWristYaw"], *[r + [0.0] for r in GOOD]], "unknown"),
+    ([HEADER, GOOD[0], GOOD[1][:-1]], "row 3 has 6 fields"),
+    ([HEADER, GOOD[0], [0.05, "x", 0.2, 0.0, 0.3, 0.5, 0.1]], "row 3, column .*not a number"),
+    ([HEADER, GOOD[0], [0.05, 0.1, "nan", 0.0, 0.3, 0.5, 0.1]], "row 3, column .* not a finite"),
+    ([HEADER, GOOD[0], [0.0, *GOOD[1][1:]]], "row 3, column 't'.*does not increase"),
+    ([HEADER, GOOD[0], [0.05, 0.1, 0.2, 0.0, 0.3, 3.0, 0.1]], "row 3, column .* joint limits"),
+    ([HEADER, GOOD[0]], "at least 2"),
+])
+def test_read_plan_csv_refuses_bad_files(tmp_path, rows, message):
+    """Malformed plan files raise ValueError naming the file, the row and the column."""
+    path = tmp_path / "bad.csv"
+    path.write_text(_csv(rows) if rows else "")
+    with pytest.raises(ValueError, match=message) as err:
+        planning.read_plan_csv(path)
+    assert "bad.csv" in str(err.value)
+
+
+def test_read_plan_csv_missing_file(tmp_path):
+    """A missing plan file raises ValueError naming it."""
+    with pytest.raises(ValueError, match="nothere.csv"):
+        planning.read_plan_csv(tmp_path / "nothere.csv")
+
+
+def test_write_plan_csv_refuses_bad_arrays(tmp_path):
+    """Mis-shaped or non-increasing arrays are refused and nothing is written."""
+    with pytest.raises(ValueError, match="q: expected shape"):
+        planning.write_plan_csv(tmp_path / "p.csv", np.zeros(2), np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="increase"):
+        planning.write_plan_csv(tmp_path / "p.csv", np.zeros(2), np.zeros((2, 6)))
+    assert not any(tmp_path.iterdir())
