@@ -18,6 +18,16 @@ learn
     committed in ``data/demos/sugar`` (the paper reports 42 s for its 7 demonstrations), the
     median of :data:`LEARN_REPEATS` runs, with the alignment rounds and the number of time
     slots T.  Exits with status 2 if the demonstrations have not been generated.
+
+plan
+    MC-RRM and PRM in the same run on the nominal sugar scene without an obstacle and with the
+    jar and the canister presets (at ``tasks.SUGAR_BLOCKING_SPOTS``), each for the whole sample
+    budget (``--samples N``, default 100,000, the paper's): time to the first solution and to
+    convergence (within 1% of the final cost), samples per second, cost at 1k, 10k and 100k
+    samples, and where the default stopping rule of ``dgmp.planning`` would have stopped. The
+    model is learned from ``data/demos/sugar``; without demonstrations a hand-built stand-in
+    model is used and the output says so.  The paper: 1.5 s without and 410 s on average with
+    an obstacle.
 """
 
 from __future__ import annotations
@@ -158,7 +168,88 @@ def bench_learn(n: int | None = None, seed: int = 0, demos: str | Path | None = 
     }
 
 
-BENCHMARKS = {"collision": bench_collision, "learn": bench_learn}
+# --- plan (helper C3) -------------------------------------------------------------------------
+
+PLAN_SAMPLES = 100_000
+"""Sample budget of :func:`bench_plan` (the paper's); ``--samples`` lowers it for quick runs."""
+
+
+def bench_plan(n: int | None = None, seed: int = 0, demos: str | Path | None = None) -> dict:
+    """MC-RRM and PRM in the nominal sugar scene: no obstacle, the jar, the canister.
+
+    Parameters
+    ----------
+    n : int, optional
+        Sample budget of every run (``--n`` or ``--samples``; default :data:`PLAN_SAMPLES`).
+    seed : int
+        Seed of every run.
+    demos : str or Path, optional
+        Folder of sugar demonstrations (default :data:`SUGAR_DEMOS`); when it holds none, the
+        hand-built stand-in model ``dgmp.planning.hand_model()`` is used and ``model`` says so.
+
+    Returns
+    -------
+    dict
+        ``model`` (what H was learned from), ``samples``, ``seed``, ``obstacles`` (where each
+        preset stands, ``tasks.SUGAR_BLOCKING_SPOTS``), ``stopping_rule``, ``paper_seconds``,
+        and ``results``: ``{scene: {method: figures}}`` for scenes ``none``, ``jar``,
+        ``canister`` and methods ``mcrrm``, ``prm``, with the figures of
+        :func:`dgmp.planning.anytime_benchmark` (``first_solution_s``, ``converged_s``,
+        ``samples_per_s``, ``cost_1k``, ``cost_10k``, ``cost_100k``, ``stop_cost``, ...).
+    """
+    from dgmp import demos as demos_mod
+    from dgmp import model, planning, tasks
+
+    samples = PLAN_SAMPLES if n is None else int(n)
+    if samples < 1:
+        raise ValueError(f"--samples: expected a positive budget, got {samples}")
+    folder = Path(demos) if demos is not None else SUGAR_DEMOS
+    if folder.is_dir() and any(folder.glob("*.csv")):
+        ds = demos_mod.load_demonstrations(folder)
+        m = model.learn(ds)
+        label = f"learned from {folder} ({len(ds)} demonstrations, T={m.T})"
+    else:
+        m = planning.hand_model()
+        label = (f"STAND-IN: hand-built dgmp.planning.hand_model() (T={m.T}), not learned: "
+                 f"{folder} has no demonstrations")
+    base = tasks.nominal_scene("sugar")
+    spots = tasks.SUGAR_BLOCKING_SPOTS
+    scenes = {"none": base}
+    scenes.update({name: base.with_obstacles(tasks.obstacle(name, spots[name]))
+                   for name in ("jar", "canister")})
+    t0 = time.perf_counter()
+    results = planning.anytime_benchmark(m, scenes, ("mcrrm", "prm"), samples=samples, seed=seed)
+    mc = {k: results[k]["mcrrm"] for k in scenes}
+    free_s = mc["none"]["stop_plan_s"]
+    stops = [mc[k]["stop_plan_s"] for k in ("jar", "canister")]
+    full = [mc[k]["plan_s"] for k in ("jar", "canister")]
+    obst_s = None if None in stops else float(np.mean(stops))
+    summary = {  # MC-RRM planning time (checker, guiding path and planner) against the paper's
+        "mcrrm_plan_s_no_obstacle": free_s,
+        "mcrrm_plan_s_obstacle_mean_at_stop": obst_s,
+        f"mcrrm_plan_s_obstacle_mean_{samples}_samples": float(np.mean(full)),
+        "speedup_vs_paper_no_obstacle": None if free_s is None else 1.5 / free_s,
+        "speedup_vs_paper_obstacle_at_stop": None if obst_s is None else 410.0 / obst_s,
+        f"speedup_vs_paper_obstacle_{samples}_samples": 410.0 / float(np.mean(full)),
+    }
+    return {
+        "benchmark": "plan",
+        "model": label,
+        "samples": samples,
+        "seed": seed,
+        "obstacles": {k: list(v) for k, v in spots.items()},
+        "stopping_rule": f"best cost fell by <= {planning.CONVERGE_RTOL:g} (relative) over "
+                         f"{planning.CONVERGE_WINDOW} samples",
+        "paper_seconds": {"no obstacle": 1.5, "obstacle (mean)": 410.0},
+        "results": results,
+        "summary": summary,
+        "total_seconds": time.perf_counter() - t0,
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
+        "python": platform.python_version(),
+    }
+
+
+BENCHMARKS = {"collision": bench_collision, "learn": bench_learn, "plan": bench_plan}
 """Benchmark name -> function ``(n, seed) -> dict``."""
 
 
@@ -168,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("name", choices=sorted(BENCHMARKS))
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--n", type=int, default=None, help="problem size (benchmark-specific)")
+    parser.add_argument("--samples", type=int, dest="n", help="plan: sample budget (same as --n)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
@@ -178,8 +270,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        for key, value in result.items():
-            print(f"{key:>30}: {value:.4g}" if isinstance(value, float) else f"{key:>30}: {value}")
+        def show(items, prefix=""):
+            for key, value in items:
+                if isinstance(value, dict):
+                    show(value.items(), f"{prefix}{key}.")  # nested figures: dotted keys
+                elif isinstance(value, float):
+                    print(f"{prefix + key:>30}: {value:.4g}")
+                else:
+                    print(f"{prefix + key:>30}: {value}")
+        show(result.items())
     return 0
 
 

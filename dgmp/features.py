@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 from dgmp import robot
 
 __all__ = ["landmark_frames", "to_local", "to_world", "feature_blocks", "motion_features",
-           "spoon_tilt", "level_section"]
+           "spoon_tilt", "level_section", "longest_run"]
 
 
 def landmark_frames(landmarks: Mapping, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -243,8 +243,26 @@ def level_section(tilt: np.ndarray, max_tilt: float) -> slice:
         raise ValueError(f"tilt: expected shape (N, T) or (T,), got {tilt.shape}")
     if not (np.isfinite(max_tilt) and max_tilt >= 0):
         raise ValueError(f"max_tilt: expected a finite angle >= 0, got {max_tilt!r}")
-    level = np.all(np.abs(tilt) <= max_tilt, axis=0)
-    edges = np.diff(np.r_[0, level.astype(int), 0])      # +1 at run starts, -1 after run ends
+    return longest_run(np.all(np.abs(tilt) <= max_tilt, axis=0))
+
+
+def longest_run(mask: np.ndarray) -> slice:
+    """The longest run of True in a boolean sequence.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (T,)
+
+    Returns
+    -------
+    slice
+        ``slice(start, stop)`` of the longest run (the first one on ties); ``slice(0, 0)`` if
+        ``mask`` has no True.
+    """
+    mask = np.asarray(mask, bool)
+    if mask.ndim != 1:
+        raise ValueError(f"mask: expected shape (T,), got {mask.shape}")
+    edges = np.diff(np.r_[0, mask.astype(int), 0])        # +1 at run starts, -1 after run ends
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     if not len(starts):
         return slice(0, 0)

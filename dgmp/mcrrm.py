@@ -82,8 +82,17 @@ Choices the paper leaves open (and what this module does)
   segment is checked at most once. Nodes never depend on connection edges, so the roadmap
   and every anytime cost equal the eager version's (``lazy=False``; tested on the planar
   problem and the robot), with 10-20 times fewer segments checked. Edge *costs* are still
-  computed when an edge is added (Dijkstra needs them); for the robot they are now the
-  larger part of the work.
+  computed when an edge is added (Dijkstra needs them), except for pruned edges (next item).
+* **Pruning** (when the problem has a ``cost_bound``, a cheap lower bound of H; for the robot
+  the joint-angle term of H): once a solution of cost c* exists, a new edge spanning more than
+  16 slots whose bounded cost already reaches c* is not added; no path through it can cost
+  less than c*, so every anytime cost is unchanged (same history, tested); only the stored
+  roadmap lacks those edges. The bound is summed over 16 evenly spaced terms of
+  the edge first (a partial sum of positive terms is a bound), then over all of them. This
+  matters where the guiding path passes near the same configurations at distant times (a
+  learned sugar model dips into the bowl and comes back): k(x) then joins configurations that
+  are close in C-space but hundreds of slots apart, and those few edges, hopelessly expensive,
+  held about 90% of all cost terms.
 * **Collision contract**: ``in_collision(Q)[i]`` is True when configuration Q[i] collides;
   ``edge_free(A, B)[i]`` is True when the closed segment from A[i] to B[i] (endpoints
   included) is free. The planner calls nothing but the problem's callables.
@@ -146,6 +155,11 @@ class PlanningProblem:
     edge_free : callable
         ``edge_free(A, B) -> (M,) bool`` for A, B (M, D): True where the closed straight segment
         from A[i] to B[i] (endpoints included) is collision-free.
+    cost_bound : callable, optional
+        ``cost_bound(Q, t) -> (N,)``, a lower bound of ``cost`` that is cheaper to evaluate
+        (e.g. the joint-angle term of H alone). When given, an edge whose bounded cost already
+        reaches the best path cost found so far is not added (it cannot be on a better path);
+        see "Pruning" in the module docstring.
 
     Raises
     ------
@@ -161,6 +175,7 @@ class PlanningProblem:
     cost: CostFn
     in_collision: CollisionFn
     edge_free: EdgeFn
+    cost_bound: CostFn | None = None
     guide_tree: cKDTree = field(init=False, repr=False)
     cov_sqrt: np.ndarray = field(init=False, repr=False)
 
@@ -208,6 +223,8 @@ class PlanningProblem:
         for name in ("cost", "in_collision", "edge_free"):
             if not callable(getattr(self, name)):
                 raise ValueError(f"{name}: must be callable")
+        if self.cost_bound is not None and not callable(self.cost_bound):
+            raise ValueError("cost_bound: must be callable or None")
         for name, value in (("lower", lower), ("upper", upper), ("guide", guide),
                             ("guide_cov", cov)):
             value.flags.writeable = False
@@ -310,19 +327,24 @@ def time_index(problem: PlanningProblem, X: np.ndarray) -> np.ndarray:
     return np.asarray(idx, dtype=np.int64)
 
 
-def _edge_terms(X1, X2, t1, t2):
+def _edge_terms(X1, X2, t1, t2, max_terms: int | None = None):
     """Flattened interpolation points of many edges, for edge costs and for execution.
 
     Returns the points P (L, D), their slots tt (L,), and the offset of each edge's first term
     (M,). An edge with t2 > t1 has t2 - t1 terms at t = t1+1..t2, an edge with t2 == t1 one term
-    at x2 (slot t1).
+    at x2 (slot t1). With ``max_terms`` an edge of n > max_terms terms keeps only max_terms of
+    them, evenly spaced and ending at x2 (term j = ceil(k n / max_terms), k = 1..max_terms):
+    a subset, for lower bounds.
     """
     dt = t2 - t1
-    n_terms = np.maximum(dt, 1)
+    n_all = np.maximum(dt, 1)
+    n_terms = n_all if max_terms is None else np.minimum(n_all, max_terms)
     offsets = np.zeros(len(dt), dtype=np.int64)
     np.cumsum(n_terms[:-1], out=offsets[1:])
     e = np.repeat(np.arange(len(dt)), n_terms)
     j = np.arange(e.size) - offsets[e] + 1  # 1 .. n_terms within each edge
+    if max_terms is not None:
+        j = (j * n_all[e] + n_terms[e] - 1) // n_terms[e]  # evenly spaced among 1 .. n_all
     forward = dt[e] > 0
     tt = t1[e] + np.where(forward, j, 0)
     frac = np.where(forward, j / np.maximum(dt[e], 1), 1.0)  # (t - t1) / (t2 - t1)
@@ -568,11 +590,12 @@ class NeighbourIndex:
         X = self.buf_x[:self.nbuf].copy()
         ids = self.buf_id[:self.nbuf].copy()
         self.nbuf = 0
-        while self.trees and len(self.trees[-1][1]) <= len(ids):
+        while self.trees and self.trees[-1][0].n <= len(ids):
             _, tid, tx = self.trees.pop()
             X = np.vstack([tx, X])
-            ids = np.concatenate([tid, ids])
-        self.trees.append((cKDTree(X), ids, X))
+            ids = np.concatenate([tid[:-1], ids])
+        # labels with a trailing -1: cKDTree reports a missing neighbour as index tree.n
+        self.trees.append((cKDTree(X), np.append(ids, -1), X))
 
     def query(self, Q: np.ndarray, k: int, radius: float = np.inf):
         """The at most k nearest points within ``radius`` of each query point.
@@ -598,7 +621,7 @@ class NeighbourIndex:
             d = np.asarray(d).reshape(M, kk)
             i = np.asarray(i).reshape(M, kk)
             ds.append(d)
-            js.append(np.append(tid, -1)[i])  # index tree.n (missing) -> -1
+            js.append(tid[i])  # index tree.n (missing) -> -1
         if self.nbuf:
             diff = Q[:, None, :] - self.buf_x[None, :self.nbuf, :]
             d = np.sqrt(np.einsum("mpd,mpd->mp", diff, diff))
@@ -710,9 +733,12 @@ class LazyStats:
         Checked connection segments found in collision.
     dijkstra_runs : int
         Dijkstra calls, the repeated calls of lazy validation included.
+    edges_pruned : int
+        Directed edges not added because their cost bound reached the best cost so far.
     """
 
     edges_added: int = 0
+    edges_pruned: int = 0
     segments_checked: int = 0
     segments_blocked: int = 0
     dijkstra_runs: int = 0
@@ -770,6 +796,7 @@ class Roadmap:
         self._state = GrowingArray((), np.uint8, 4096)
         self.index = NeighbourIndex(D)
         self.stats = LazyStats()
+        self.prune_limit = np.inf  # the best path cost so far (set by run_anytime)
         self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
         self._indptr = np.zeros(1, dtype=np.int32)
         self._graph_m = 0
@@ -890,6 +917,44 @@ class Roadmap:
         self._state.append(state)
         self.stats.edges_added += M
 
+    def prune(self, a: np.ndarray, b: np.ndarray, min_terms: int = 16) -> np.ndarray:
+        """Which node pairs (a[i], b[i]) may still be on a path cheaper than ``prune_limit``.
+
+        A pair whose edge spans more than ``min_terms`` slots is dropped when its bounded cost
+        (``problem.cost_bound`` summed over the edge's terms like :func:`edge_cost`) reaches
+        the limit: every edge cost is positive, so a path through it cannot cost less than the
+        best path found so far. Shorter edges (most of them) are always kept: bounding them
+        would cost about as much as it saves. The bound is first summed over at most
+        ``min_terms`` evenly spaced terms (a partial sum of positive terms is a bound too),
+        then over all terms of the edges that pass. Without a bound or before the first
+        solution every pair is kept.
+
+        Returns
+        -------
+        ndarray, shape (len(a),), bool
+        """
+        a = np.asarray(a, dtype=np.int64)
+        b = np.asarray(b, dtype=np.int64)
+        keep = np.ones(len(a), dtype=bool)
+        bound = self.problem.cost_bound
+        if bound is None or not np.isfinite(self.prune_limit) or len(a) == 0:
+            return keep
+        X, t = self.nodes, self.times
+        ta, tb = t[a], t[b]
+        s, d = np.where(ta <= tb, a, b), np.where(ta <= tb, b, a)
+        long = np.flatnonzero(np.abs(tb - ta) > min_terms)  # never level
+        for max_terms in (min_terms, None):
+            if long.size == 0:
+                break
+            P, tt, offsets = _edge_terms(X[s[long]], X[d[long]], t[s[long]], t[d[long]],
+                                         max_terms=max_terms)
+            lb = np.add.reduceat(np.asarray(bound(P, tt), dtype=float), offsets)
+            out = lb >= self.prune_limit
+            keep[long[out]] = False
+            long = long[~out]
+        self.stats.edges_pruned += int(np.count_nonzero(~keep))
+        return keep
+
     def connect(self, ids: np.ndarray, parents: np.ndarray | None = None) -> None:
         """Connect new nodes to the roadmap (RRG step) and insert them in the neighbour index.
 
@@ -920,6 +985,8 @@ class Roadmap:
         ok = np.isfinite(d)
         a = np.broadcast_to(ids[:, None], d.shape)[ok]
         b = j[ok]
+        keep = self.prune(a, b)  # edges that cannot improve the best path are not added
+        a, b = a[keep], b[keep]
         if self.lazy:
             self.add_pairs(a, b, free=False)  # checked only if a shortest path uses them
         else:
@@ -928,7 +995,8 @@ class Roadmap:
             self.stats.segments_blocked += int(np.count_nonzero(~free))
             self.add_pairs(a[free], b[free])
         if parents is not None:
-            has = parents >= 0
+            has = np.flatnonzero(parents >= 0)
+            has = has[self.prune(ids[has], parents[has])]
             self.add_pairs(ids[has], parents[has])
         self.index.add(Xn, ids)
 
@@ -962,11 +1030,13 @@ class Roadmap:
 
     def _path_entries(self, G: csr_matrix, path: np.ndarray) -> np.ndarray:
         """CSR entry index of each edge path[i] -> path[i+1], shape (p - 1,)."""
-        out = np.empty(len(path) - 1, dtype=np.int64)
-        for i, (u, v) in enumerate(zip(path[:-1], path[1:])):
-            lo, hi = G.indptr[u], G.indptr[u + 1]
-            out[i] = lo + int(np.flatnonzero(G.indices[lo:hi] == v)[0])
-        return out
+        u, v = path[:-1], path[1:]
+        lo, n = G.indptr[u].astype(np.int64), np.diff(G.indptr)[u].astype(np.int64)
+        edge = np.repeat(np.arange(len(u)), n)                  # the row entries of every edge
+        entry = lo[edge] + np.arange(edge.size) - np.repeat(np.cumsum(n) - n, n)
+        hit = np.flatnonzero(G.indices[entry] == v[edge])
+        first = np.unique(edge[hit], return_index=True)[1]      # the first match in each row
+        return entry[hit[first]]
 
     def _validate(self, e: np.ndarray) -> np.ndarray:
         """Collision-check pending edges e (one call), record the result; return free (k,)."""
@@ -1214,6 +1284,62 @@ def dijkstra_schedule(every: int, max_samples: int) -> np.ndarray:
     return np.array(sorted(p for p in pts | {int(max_samples)} if p <= max_samples))
 
 
+def has_converged(history, window: int, rtol: float) -> bool:
+    """The convergence test of the anytime planners, on the history so far.
+
+    True when the best cost fell by at most ``rtol`` (relative to the current best) over the
+    last ``window`` samples: ``c(s - window) - c(s) <= rtol · c(s)``, with c(s - window) the
+    best cost at the last Dijkstra run at or before s - window. False while no run that old
+    has found a solution (so a plan is never cut short within ``window`` samples of its first
+    solution).
+
+    Parameters
+    ----------
+    history : list of (int, float, float)
+        (samples, best cost, seconds) of every Dijkstra run since the first solution
+        (``Plan.history``), the last entry being the current state.
+    window : int
+        Samples.
+    rtol : float
+
+    Returns
+    -------
+    bool
+    """
+    if not history:
+        return False
+    samples, best = history[-1][0], history[-1][1]
+    old = [c for s, c, _ in history if s <= samples - window]
+    return bool(old) and old[-1] - best <= rtol * best
+
+
+def convergence_stop(history, window: int, rtol: float):
+    """Where a run with the convergence test would have stopped, from a longer run's history.
+
+    A run that differs only by the convergence test repeats the longer run's roadmap and
+    history up to the first Dijkstra run at which :func:`has_converged` holds (batch boundaries
+    and samples depend only on the sample count, see the module docstring), so its stop can be
+    read off the history of one full-budget run.
+
+    Parameters
+    ----------
+    history : list of (int, float, float)
+        ``Plan.history`` of a run without early stop.
+    window : int
+    rtol : float
+
+    Returns
+    -------
+    tuple of (int, float, float) or None
+        (samples, cost, seconds) at the stop; None when the test never held (the run would
+        have used its whole budget).
+    """
+    for i in range(len(history)):
+        if has_converged(history[:i + 1], window, rtol):
+            return tuple(history[i])
+    return None
+
+
 def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int], np.ndarray],
                 start: int, goal: int, options, batch_size: Callable[[int], int],
                 method: str, clock_start: float, return_if_solved_at_zero: bool = False) -> Plan:
@@ -1272,11 +1398,11 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
             last_dijkstra = samples
             if cost < best:
                 best, best_path = cost, path
+                roadmap.prune_limit = best  # edges that cannot beat it are no longer added
             if np.isfinite(best):
                 history.append((samples, best, perf_counter() - clock_start))
                 if o.converge_window is not None:
-                    old = [c for s, c, _ in history if s <= samples - o.converge_window]
-                    converged = bool(old) and old[-1] - best <= o.converge_rtol * best
+                    converged = has_converged(history, o.converge_window, o.converge_rtol)
             if samples == 0 and return_if_solved_at_zero and np.isfinite(best):
                 done = True
         if done or converged:

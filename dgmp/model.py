@@ -70,7 +70,7 @@ import numpy as np
 
 from dgmp import align, features, robot
 
-__all__ = ["LearnOptions", "TaskModel", "CostMetric", "learn", "MODEL_FORMAT"]
+__all__ = ["LearnOptions", "TaskModel", "CostMetric", "learn", "phase_slots", "MODEL_FORMAT"]
 
 MODEL_FORMAT = "dgmp-task-model/1"
 """Marker stored in every model file; :meth:`TaskModel.load` refuses files without it."""
@@ -471,7 +471,29 @@ class CostMetric:
         ndarray, shape (N,)
             Dimensionless cost, >= 0.
         """
-        return self.terms(Q, t).sum(axis=1)
+        Q, t = self._check(Q, t)
+        return self._fast_sum(Q, t)
+
+    # -- fast path of __call__ (added for the planner, helper C3): the value of
+    # terms(Q, t).sum(axis=1) to rounding (tests/test_model.py), computed with one GEMM for
+    # all landmark frames and without the per-block (N, M + 1) table.
+    def _fast_sum(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """H(θ, t) (N,) for checked Q (N, 6) and t (N,) int; see :meth:`__call__`."""
+        n, P, M = len(Q), self._n_points, len(self.model.landmarks)
+        fast = self.__dict__.get("_fast")
+        if fast is None:  # R_jᵀ as one (3, 3M) matrix and R_jᵀ o_j, cached on first use
+            fast = (self.R.transpose(1, 0, 2).reshape(3, 3 * M),
+                    np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M))
+            self._fast = fast
+        Rcat, Ro = fast
+        pts = robot.tool_points(Q, self.model.tool).reshape(n * P, 3)         # K(θ)
+        local = (pts @ Rcat - Ro).reshape(n, P, M, 3).transpose(0, 2, 1, 3)  # R_jᵀ (K - o_j)
+        r = np.concatenate([Q, local.reshape(n, 3 * P * M)], axis=1) - self.model.mean[t]
+        out = np.zeros(n)
+        for b, W in zip(self._blocks, self.model.weight):
+            rb = r[:, b]
+            out += np.einsum("ni,ni->n", np.einsum("nij,nj->ni", W[t], rb), rb)  # rᵀ W_t r, Eq. (H)
+        return np.maximum(out, 0.0)
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.
@@ -622,3 +644,49 @@ def learn(demos: Sequence, options: LearnOptions = LearnOptions(), tool: str | N
                       history=list(result.history))
     model.learn_seconds = time.perf_counter() - start
     return model
+
+
+def phase_slots(model: TaskModel, demos: Sequence, phase: str) -> slice:
+    """The aligned time slots at which every demonstration is in a named phase.
+
+    The synthetic demonstrator notes when each part of a demonstration happens
+    (``Demonstration.phases``, e.g. ``"carry"`` or ``"wipe"``, in seconds); the alignment says
+    which sample of each demonstration is read at each slot (``model.taus``). A slot belongs to
+    the phase when every demonstration's sample read there lies in that demonstration's span.
+
+    Parameters
+    ----------
+    model : TaskModel
+        Learned from ``demos`` (holds ``taus``).
+    demos : sequence of Demonstration
+        The demonstrations, in the order they were learned from.
+    phase : str
+        Name of the phase.
+
+    Returns
+    -------
+    slice
+        The longest run of such slots (:func:`dgmp.features.longest_run`); ``slice(0, 0)`` if
+        there is none.
+
+    Raises
+    ------
+    ValueError
+        If the model has no ``taus``, the number of demonstrations differs, or a demonstration
+        does not record the phase (naming it).
+    """
+    if model.taus is None:
+        raise ValueError("model: has no alignment (model.taus is None)")
+    demos = list(demos)
+    if len(demos) != len(model.taus):
+        raise ValueError(f"demos: {len(demos)} demonstrations, the model was learned from "
+                         f"{len(model.taus)}")
+    inside = np.ones(model.T, bool)
+    for d, tau in zip(demos, model.taus):
+        span = getattr(d, "phases", {}).get(phase)
+        if span is None:
+            raise ValueError(f"{getattr(d, 'name', 'demo')}: no phase {phase!r} recorded "
+                             f"(has {sorted(getattr(d, 'phases', {}))})")
+        t = np.interp(tau, np.arange(len(d.t)), d.t)          # time of the sample read at each slot
+        inside &= (t >= span[0]) & (t <= span[1])
+    return features.longest_run(inside)

@@ -40,6 +40,15 @@ Choices the paper leaves open
   moderate arm speed; the paper gives none). The n_k - 1 configurations inside a step are linear interpolations
   on the planned segment, so the timed trajectory is sampled at exactly dt and never leaves the
   checked segments.
+* **Stopping rule.** The paper budgets 100,000 samples per plan. That stays the maximum
+  (``samples=``, ``dgmp plan --samples``), but MC-RRM and PRM stop as soon as the best cost
+  fell by at most :data:`CONVERGE_RTOL` = 1% over the last :data:`CONVERGE_WINDOW` = 10,000
+  samples (``mcrrm.has_converged``, tested at the Dijkstra runs: every 100 samples up to
+  1,000, then ten times per decade). A plan is therefore never cut short within 10,000
+  samples of its first solution, and the stop always comes at least one window after the
+  cost last fell by more than 1% within a window. ``converge_window=None`` restores the
+  paper's fixed budget. Its effect on the sugar cases (cost at the stop against at 100,000
+  samples) is measured by ``python -m dgmp.bench plan`` (``stop_cost``, ``stop_samples``).
 """
 
 from __future__ import annotations
@@ -48,18 +57,22 @@ import math
 import os
 import tempfile
 from pathlib import Path
+from time import perf_counter
 
 import numpy as np
 
-from dgmp import robot
+from dgmp import features, robot, tasks
 from dgmp.baselines import PRMOptions, RRTOptions, plan_mean, plan_prm, plan_rrt
 from dgmp.collision import Checker
 from dgmp.guide import guiding_path
-from dgmp.mcrrm import MCRRMOptions, Plan, PlanningProblem, plan_mcrrm
+from dgmp.mcrrm import MCRRMOptions, Plan, PlanningProblem, convergence_stop, plan_mcrrm
+from dgmp.model import TaskModel
 
-__all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "FlooredCost",
-           "CheckerCollision", "CheckerEdges", "build_problem", "plan", "plan_problem",
-           "timed_trajectory", "anytime_figures", "write_plan_csv", "read_plan_csv"]
+__all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "CONVERGE_WINDOW",
+           "CONVERGE_RTOL", "FlooredCost", "JointTermBound", "CheckerCollision", "CheckerEdges",
+           "build_problem", "plan", "plan_problem", "timed_trajectory", "anytime_figures",
+           "anytime_benchmark", "write_plan_csv", "read_plan_csv", "CARRY_LANDMARKS",
+           "CARRY_KEYFRAMES", "carry_path", "hand_model"]
 
 COST_FLOOR = 0.01
 """Constant added to H(θ, t): every edge cost strictly positive (see the module docstring)."""
@@ -69,6 +82,10 @@ MAX_JOINT_SPEED = 2.0
 """Joint speed limit of an executed trajectory, rad/s."""
 METHODS = ("mcrrm", "prm", "rrt", "mean")
 """Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
+CONVERGE_WINDOW = 10_000
+"""Default stopping rule of the roadmap planners on the robot: the window, samples."""
+CONVERGE_RTOL = 0.01
+"""Default stopping rule: stop when the best cost fell by at most this fraction over the window."""
 
 
 class FlooredCost:
@@ -93,6 +110,32 @@ class FlooredCost:
     def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
         """H(Q, t) + floor, shape (N,)."""
         return self.H(Q, t) + self.floor
+
+
+class JointTermBound:
+    """A cheap lower bound of ``H(Q, t) + floor``: the joint-angle term of H plus the floor.
+
+    H is the joint term ``(θ - θ̂_t)ᵀ W_t^θ (θ - θ̂_t)`` plus one non-negative Mahalanobis term
+    per landmark (Eq. (H)), so the joint term alone bounds it from below; it needs no forward
+    kinematics, about a fifth of the work of H. The planners use it to skip the cost of edges
+    that cannot beat the best path so far (``mcrrm`` module docstring, "Pruning").
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+    floor : float
+        The floor of the :class:`FlooredCost` it bounds.
+    """
+
+    def __init__(self, model, floor: float = COST_FLOOR):
+        self.mean = np.ascontiguousarray(model.joint_mean)       # θ̂_t, (T, 6)
+        self.W = np.ascontiguousarray(model.weight[0])           # W_t^θ, (T, 6, 6)
+        self.floor = float(floor)
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Joint term + floor <= H(Q, t) + floor, shape (N,)."""
+        r = Q - self.mean[t]
+        return np.einsum("ni,ni->n", np.einsum("nij,nj->ni", self.W[t], r), r) + self.floor
 
 
 class CheckerCollision:
@@ -153,7 +196,8 @@ def build_problem(model, scene, checker: Checker | None = None, *,
     PlanningProblem
         Joint limits ``robot.LOWER/UPPER``; guide = argmin_θ H(θ, t) per slot (Sec. 3.2.2);
         guide_cov = ``model.joint_cov`` (T, 6, 6), the regularised joint covariances;
-        cost = H + cost_floor; collision callables from the checker.
+        cost = H + cost_floor; collision callables from the checker; cost_bound = the joint
+        term of H + cost_floor (:class:`JointTermBound`).
 
     Raises
     ------
@@ -174,7 +218,8 @@ def build_problem(model, scene, checker: Checker | None = None, *,
     cov = 0.5 * (cov + cov.transpose(0, 2, 1))
     return PlanningProblem(lower=robot.LOWER, upper=robot.UPPER, guide=path, guide_cov=cov,
                            cost=FlooredCost(H, cost_floor), in_collision=CheckerCollision(checker),
-                           edge_free=CheckerEdges(checker, edge_step))
+                           edge_free=CheckerEdges(checker, edge_step),
+                           cost_bound=JointTermBound(model, cost_floor))
 
 
 def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int = 100_000,
@@ -189,14 +234,17 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
         ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"prm"``, ``"rrt"`` or ``"mean"``
         (:mod:`dgmp.baselines`).
     samples : int
-        Sample budget (ignored by ``"mean"``).
+        Largest sample budget (ignored by ``"mean"``). MC-RRM and PRM stop earlier by the
+        default stopping rule (:data:`CONVERGE_WINDOW`, :data:`CONVERGE_RTOL`; module
+        docstring); ``converge_window=None`` runs the whole budget (the paper's protocol).
     seed : int or numpy.random.Generator or None
         Random source of the sampling planners.
     seconds : float, optional
         Wall-clock cap (makes the result machine-dependent).
     **options
         Further fields of the method's options (``MCRRMOptions``, ``PRMOptions``,
-        ``RRTOptions``), e.g. ``converge_window=5000`` or ``lazy=False``.
+        ``RRTOptions``), e.g. ``converge_window=5000``, ``converge_rtol=0.001`` or
+        ``lazy=False``.
 
     Returns
     -------
@@ -222,6 +270,8 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     if unknown:
         raise ValueError(f"options: {unknown} are not options of method {method!r} "
                          f"(known: {sorted(known)})")
+    if method in ("mcrrm", "prm"):  # the default stopping rule (module docstring)
+        options = {"converge_window": CONVERGE_WINDOW, "converge_rtol": CONVERGE_RTOL, **options}
     return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
 
 
@@ -237,7 +287,8 @@ def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
     method : str
         One of :data:`METHODS`.
     samples : int
-        Sample budget (the paper's 100,000 by default).
+        Largest sample budget (the paper's 100,000 by default); MC-RRM and PRM stop earlier
+        by the default stopping rule (see :func:`plan_problem`).
     seed : int or numpy.random.Generator or None
     seconds : float, optional
         Wall-clock cap.
@@ -338,7 +389,9 @@ def anytime_figures(plan: Plan, marks=(1_000, 10_000, 100_000), rtol: float = 0.
         ``converged_s``, ``cost``, and per mark m (written 1k, 10k, 100k): ``cost_<m>`` (the
         best cost with at most m samples; None when the run stopped earlier; inf when no
         solution yet) and ``seconds_<m>`` (the planning time when m samples were reached, None
-        when no solution existed then: the history starts at the first solution).
+        when no solution existed then: the history starts at the first solution). A plan
+        solved with 0 samples (MC-RRM's free guiding path, returned whatever the budget) has
+        its cost and seconds at every mark.
     """
     hist = list(plan.history)
     out = {"method": plan.method, "status": plan.status, "samples": int(plan.samples),
@@ -352,6 +405,9 @@ def anytime_figures(plan: Plan, marks=(1_000, 10_000, 100_000), rtol: float = 0.
         out["converged_s"] = next(sec for s, c, sec in hist if c <= (1 + rtol) * final)
     for m in marks:
         name = f"{m // 1000}k" if m % 1000 == 0 else str(m)
+        if plan.solved and plan.samples == 0:  # any budget returns this plan
+            out[f"cost_{name}"], out[f"seconds_{name}"] = float(plan.cost), float(plan.seconds)
+            continue
         if plan.samples < m:
             out[f"cost_{name}"] = out[f"seconds_{name}"] = None
             continue
@@ -483,3 +539,135 @@ def read_plan_csv(path) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"{path}: row {out[0] + 2}, column '{name}': {q[out[0], k]} is "
                              f"outside the joint limits [{robot.LOWER[k]}, {robot.UPPER[k]}]")
     return t, np.clip(q, robot.LOWER, robot.UPPER)
+
+
+# --------------------------------------------------------------------------------------------
+# Benchmark figures of several scenes and methods
+# --------------------------------------------------------------------------------------------
+
+def anytime_benchmark(model, scenes: dict, methods=("mcrrm", "prm"), samples: int = 100_000,
+                      seed: int = 0, window: int = CONVERGE_WINDOW,
+                      rtol: float = CONVERGE_RTOL) -> dict:
+    """Run each method on each scene for the whole budget and collect its anytime figures.
+
+    Every run uses the whole budget (no early stop), so that the cost at 1k, 10k and 100k
+    samples is known; where the default stopping rule would have stopped is read off the same
+    run's history (``mcrrm.convergence_stop``: a run with the rule repeats the full run up to
+    its stop).
+
+    Parameters
+    ----------
+    model : TaskModel
+    scenes : dict of str to Scene
+        Named execution scenes.
+    methods : sequence of str
+        Planning methods (:data:`METHODS`).
+    samples : int
+        Sample budget of every run.
+    seed : int
+        Seed of every run.
+    window, rtol : int, float
+        The stopping rule to emulate.
+
+    Returns
+    -------
+    dict
+        ``{scene: {method: figures}}`` with the keys of :func:`anytime_figures` plus
+        ``build_s`` (seconds to build the collision checker and the guiding path, once per
+        scene), ``plan_s`` (build_s + the run's seconds), ``guide_components`` (pieces of the
+        guiding path left by the obstacles, 1 when it is free), and the emulated stop:
+        ``stop_samples``, ``stop_cost``, ``stop_s`` (None when the rule never held: the run
+        would have used its whole budget), ``stop_plan_s`` (build_s + stop_s).
+    """
+    from dgmp.mcrrm import guide_components
+
+    out = {}
+    if scenes:  # warm-up (caches of the robot's collision geometry), not timed
+        first = next(iter(scenes.values()))
+        build_problem(model, first, Checker(first, model.tool))
+    for name, scene in scenes.items():
+        t0 = perf_counter()
+        problem = build_problem(model, scene, Checker(scene, model.tool))
+        build_s = perf_counter() - t0
+        n_comp = int(guide_components(problem).max()) + 1
+        out[name] = {}
+        for method in methods:
+            options = {"converge_window": None} if method in ("mcrrm", "prm") else {}
+            p = plan_problem(problem, method, samples=samples, seed=seed, **options)
+            fig = anytime_figures(p, marks=(1_000, 10_000, 100_000))
+            stop = convergence_stop(p.history, window, rtol)
+            if stop is None and p.solved and p.samples == 0:
+                stop = (0, p.cost, p.seconds)  # returned at once (free guiding path)
+            fig.update(build_s=build_s, plan_s=build_s + p.seconds, guide_components=n_comp,
+                       stop_samples=None if stop is None else int(stop[0]),
+                       stop_cost=None if stop is None else float(stop[1]),
+                       stop_s=None if stop is None else float(stop[2]),
+                       stop_plan_s=None if stop is None else build_s + float(stop[2]))
+            out[name][method] = fig
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# A hand-built stand-in model (tests, benchmarks, notebooks without demonstrations)
+# --------------------------------------------------------------------------------------------
+
+CARRY_LANDMARKS = ("chair", "bowl", "cup")
+"""Landmark frames of :func:`hand_model`."""
+
+CARRY_KEYFRAMES = np.array([[-0.144002, 0.92745, -0.200159, 1.517157, 1.312434, -0.578269],
+                            [-0.168256, 0.902103, -0.043427, 1.399339, 1.274827, -0.605039],
+                            [-0.130086, 0.861999, 0.121695, 1.29308, 1.260663, -0.639471],
+                            [-0.081636, 0.714043, 0.309502, 1.211286, 1.130067, -0.651922],
+                            [0.132229, 0.373769, 0.293691, 0.897364, 1.130561, -0.25802]])
+"""Five level spoon poses (radians) from 7 cm above the nominal bowl to 9 cm above the nominal
+cup, collision-free in the nominal sugar scene (``tests/planning_fixtures.carry_keyframes``
+computes them by IK in about 10 s; stored)."""
+
+
+def carry_path(T: int = 200) -> np.ndarray:
+    """The stand-in carry from bowl to cup, (T, 6) radians: PCHIP through CARRY_KEYFRAMES."""
+    from scipy.interpolate import PchipInterpolator
+
+    keys = CARRY_KEYFRAMES
+    return PchipInterpolator(np.linspace(0.0, 1.0, len(keys)), keys, axis=0)(
+        np.linspace(0.0, 1.0, T))
+
+
+def hand_model(path: np.ndarray | None = None, scene=None, joint_std: float = 0.1,
+               point_std: float = 0.02, dt: float = 0.05,
+               landmarks=CARRY_LANDMARKS) -> TaskModel:
+    """A hand-built TaskModel whose means are ``path``: a stand-in for a learned sugar model.
+
+    Not learned from demonstrations: the means are exactly ``path`` (joint angles) and its
+    tool points expressed in the landmark frames of ``scene``, with constant isotropic
+    covariances, so ``H(path[t], t) = 0`` in ``scene`` and the guiding path is ``path``.
+    Used by the tests and, until ``data/demos/sugar`` exists, by the benchmark (labelled so).
+
+    Parameters
+    ----------
+    path : ndarray, shape (T, 6), optional
+        Mean joint angles, radians (default ``carry_path(200)``).
+    scene : Scene, optional
+        Where the landmark frames are taken (default the nominal sugar scene).
+    joint_std, point_std : float
+        Standard deviation of every joint (radians) and tool-point coordinate (metres).
+    dt : float
+        Seconds per slot.
+    landmarks : tuple of str
+
+    Returns
+    -------
+    TaskModel
+    """
+    path = carry_path() if path is None else np.asarray(path, dtype=float)
+    scene = tasks.nominal_scene("sugar") if scene is None else scene
+    T = len(path)
+    R, o = features.landmark_frames(scene.landmarks, landmarks)
+    local = features.to_local(robot.tool_points(path, "spoon"), R, o)        # (T, M, P, 3)
+    mean = np.hstack([path, local.reshape(T, -1)])
+    P = len(robot.TOOLS["spoon"].points)
+    cov = [np.tile(np.eye(6) * joint_std ** 2, (T, 1, 1))]
+    cov += [np.tile(np.eye(3 * P) * point_std ** 2, (T, 1, 1)) for _ in landmarks]
+    return TaskModel(tool="spoon", landmarks=tuple(landmarks), mean=mean, cov=cov,
+                     weight=[np.linalg.inv(c) for c in cov], dt=dt,
+                     floors=(joint_std,) + (point_std,) * len(landmarks))

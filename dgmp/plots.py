@@ -112,6 +112,238 @@ _LINK_COLORS = {"torso": "#9aa4b1", "head": "#9aa4b1", "LArm": "#9aa4b1", "RBice
                 "RForeArm": "#d1495b", "r_wrist": "#8a3ab9", "tool": "#1f77b4", "body": "#c8ccd2"}
 
 
+def best_cost_curve(history, samples: np.ndarray) -> np.ndarray:
+    """The best cost of an anytime run at given sample counts (a step function of its history).
+
+    Parameters
+    ----------
+    history : list of (int, float, float)
+        ``Plan.history``: (samples, best cost, seconds) at every Dijkstra run since the first
+        solution.
+    samples : ndarray, shape (S,)
+        Sample counts.
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        The cost of the last run at or before each count; ``nan`` before the first solution
+        and after the run's last entry (the run stopped).
+    """
+    samples = np.asarray(samples)
+    if not history:
+        return np.full(samples.shape, np.nan)
+    s = np.array([h[0] for h in history])
+    c = np.array([h[1] for h in history], dtype=float)
+    i = np.searchsorted(s, samples, side="right") - 1
+    out = np.where(i >= 0, c[np.clip(i, 0, None)], np.nan)
+    out[samples > s[-1]] = np.nan
+    return out
+
+
+def figure5(histories: dict, title: str | None = None, colors: dict | None = None) -> Figure:
+    """Figure 5: minimal path cost versus number of samples (log axes), several seeds per method.
+
+    Each method is drawn as the median over its seeds (line), the range over the seeds (band)
+    and every seed (thin lines), from the first sample count at which every seed has a
+    solution to the last count every run reached.
+
+    Parameters
+    ----------
+    histories : dict of str to list
+        Method label (e.g. ``"MC-RRM"``, ``"PRM"``) -> one ``Plan.history`` per seed.
+    title : str, optional
+    colors : dict of str to color, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not histories or any(len(v) == 0 for v in histories.values()):
+        raise ValueError("histories: expected at least one run for every method")
+    colors = {"MC-RRM": "#2e9d3a", "PRM": "#8a3ab9", **(colors or {})}
+    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
+    ax = fig.subplots()
+    for k, (label, runs) in enumerate(histories.items()):
+        counts = np.unique(np.concatenate([[h[0] for h in run] for run in runs if run]
+                                          or [np.zeros(0)]))
+        counts = counts[counts > 0]
+        if counts.size == 0:
+            continue
+        C = np.array([best_cost_curve(run, counts) for run in runs])   # (seeds, S)
+        ok = np.all(np.isfinite(C), axis=0)
+        color = colors.get(label, f"C{k}")
+        if ok.any():
+            x, Cs = counts[ok], C[:, ok]
+            ax.fill_between(x, Cs.min(axis=0), Cs.max(axis=0), step="post", color=color,
+                            alpha=0.2, lw=0)
+            for row in Cs:
+                ax.step(x, row, where="post", color=color, lw=0.6, alpha=0.6)
+            ax.step(x, np.median(Cs, axis=0), where="post", color=color, lw=2.0,
+                    label=f"{label} (median of {len(runs)} seeds, range shaded)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of samples")
+    ax.set_ylabel("minimal path cost")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=9)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
+def _shade_slots(ax, mask, color="#d63a3a", alpha=0.15, label=None):
+    """Shade the runs of True in ``mask`` (T,) along a slot axis."""
+    mask = np.asarray(mask, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
+        ax.axvspan(a - 0.5, b - 0.5, color=color, alpha=alpha, lw=0,
+                   label=label if k == 0 else None)
+
+
+def guide_joints_figure(model, guide, collides=None, k: float = 2.0) -> Figure:
+    """The guiding path against the demonstration mean, joint by joint (chapter 4, Sec. 3.2.2).
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        The learned model: mean joint angles θ̂_t and their sample covariances.
+    guide : ndarray, shape (T, 6)
+        The guiding path, radians.
+    collides : ndarray of bool, shape (T,), optional
+        Guide points in collision in an execution scene, shaded.
+    k : float
+        Half-width of the band around the mean, in standard deviations.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Six panels (one per joint): θ̂_t ± k σ (grey) and the guiding path (green), degrees.
+    """
+    from dgmp import robot
+
+    guide = np.asarray(guide, dtype=float)
+    if guide.shape != (model.T, 6):
+        raise ValueError(f"guide: expected shape ({model.T}, 6), got {guide.shape}")
+    t = np.arange(model.T)
+    mean = model.joint_mean
+    sd = np.sqrt(np.clip(np.diagonal(model.cov[0], axis1=1, axis2=2), 0, None))
+    fig = Figure(figsize=(9.0, 5.6), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True).ravel()
+    for j, ax in enumerate(axes):
+        ax.fill_between(t, np.degrees(mean[:, j] - k * sd[:, j]),
+                        np.degrees(mean[:, j] + k * sd[:, j]), color="0.8",
+                        label=f"mean ± {k:g} sd")
+        ax.plot(t, np.degrees(mean[:, j]), color="0.3", lw=1.2, label="demonstration mean")
+        ax.plot(t, np.degrees(guide[:, j]), color="#2e9d3a", lw=1.4, ls="--",
+                label="guiding path")
+        if collides is not None:
+            _shade_slots(ax, collides, label="guide in collision")
+        ax.set_title(robot.JOINT_NAMES[j], fontsize=10)
+        ax.set_ylabel("degrees", fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in axes[3:]:
+        ax.set_xlabel("aligned time slot t")
+    axes[0].legend(fontsize=7, loc="best")
+    return fig
+
+
+def guide_task_figure(model, scene, guide, collides=None, point: int = -1,
+                      tool: str | None = None) -> Figure:
+    """The guiding path against the demonstration mean in task space (chapter 4).
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+    scene : dgmp.scene.Scene
+        The execution scene (its landmarks place the model, its obstacles are drawn).
+    guide : ndarray, shape (T, 6)
+        The guiding path, radians.
+    collides : ndarray of bool, shape (T,), optional
+        Guide points in collision in ``scene``, marked.
+    point : int
+        Tracked tool point to draw (default the last: the spoon tip).
+    tool : str, optional
+        Default the model's tool.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        (left) top view of the scene with the point's path under the demonstration mean
+        θ̂_t (forward kinematics, grey), under the guiding path (green) and the mean of each
+        landmark's model placed in the scene (R_j x̂_t + o_j, dotted); (right) the point's
+        height above the table over time, with the tops of the obstacles; guide points in
+        collision in red.
+    """
+    from dgmp import robot
+
+    tool = model.tool if tool is None else tool
+    guide = np.asarray(guide, dtype=float)
+    if guide.shape != (model.T, 6):
+        raise ValueError(f"guide: expected shape ({model.T}, 6), got {guide.shape}")
+    p_mean = robot.tool_points(model.joint_mean, tool)[:, point]
+    p_guide = robot.tool_points(guide, tool)[:, point]
+    local_means = model.cost(scene).mean_points_world()[:, :, point]      # (T, M, 3)
+    fig = Figure(figsize=(10.0, 4.8), layout="constrained")
+    ax, bx = fig.subplots(1, 2, width_ratios=[1.0, 1.3])
+    xy = _draw_scene_top(ax, scene)
+    name = robot.get_tool(tool).point_names[point]
+    for j, lm in enumerate(model.landmarks):
+        ax.plot(*xy(local_means[:, j, :2]).T, ls=":", lw=1.0, color=f"C{j}",
+                label=f"{lm} model mean", zorder=7)
+    ax.plot(*xy(p_mean[:, :2]).T, color="0.25", lw=1.4, label="demonstration mean (FK)",
+            zorder=8)
+    ax.plot(*xy(p_guide[:, :2]).T, color="#2e9d3a", lw=1.4, ls="--", label="guiding path",
+            zorder=9)
+    t = np.arange(model.T)
+    top = scene.table.height
+    bx.plot(t, p_mean[:, 2] - top, color="0.25", lw=1.4, label="demonstration mean (FK)")
+    bx.plot(t, p_guide[:, 2] - top, color="#2e9d3a", lw=1.4, ls="--", label="guiding path")
+    for ob in scene.obstacles:
+        h = _obstacle_top(ob) - top
+        bx.axhline(h, color="#2e9d3a", lw=0.8, alpha=0.6)
+        bx.annotate(f"top of the {ob.name}", (0, h), fontsize=7, va="bottom")
+    if collides is not None:
+        hit = np.asarray(collides, dtype=bool)
+        ax.plot(*xy(p_guide[hit, :2]).T, "x", color="#d63a3a", ms=4, zorder=10,
+                label="guide in collision")
+        bx.plot(t[hit], p_guide[hit, 2] - top, "x", color="#d63a3a", ms=4,
+                label="guide in collision")
+        _shade_slots(bx, hit)
+    # zoom on the paths, the vessels and the obstacles
+    keep = [p_mean[:, :2], p_guide[:, :2], local_means[:, :, :2].reshape(-1, 2)]
+    keep += [pose.position[None, :2] + v.radius * np.array([[1, 1], [-1, -1]])
+             for v, pose in scene.vessels()]
+    keep += [ob.pose.position[None, :2] for ob in scene.obstacles]
+    page = xy(np.vstack(keep))
+    lo, hi = page.min(axis=0) - 0.03, page.max(axis=0) + 0.03
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
+    ax.set_title(f"{name} seen from above", fontsize=10)
+    bx.set_xlabel("aligned time slot t")
+    bx.set_ylabel(f"{name} height above the table (m)")
+    bx.grid(alpha=0.3)
+    bx.legend(fontsize=7)
+    bx.set_title(f"{name} height", fontsize=10)
+    return fig
+
+
+def _obstacle_top(ob) -> float:
+    """Height of the highest point of an obstacle, metres."""
+    from dgmp.scene import obstacle_mesh
+
+    R, z = ob.pose.rotation, float(ob.pose.position[2])
+    if ob.shape == "sphere":
+        return z + float(ob.size["radius"])
+    if ob.shape == "cylinder":
+        r, h, az = float(ob.size["radius"]), float(ob.size["height"]), abs(R[2, 2])
+        return z + 0.5 * h * az + r * np.sqrt(max(0.0, 1.0 - az ** 2))
+    if ob.shape == "box":
+        return z + 0.5 * float(np.abs(R[2]) @ np.asarray(ob.size["extents"], float))
+    v = obstacle_mesh(ob).vertices @ R.T + ob.pose.position
+    return float(v[:, 2].max())
+
+
 def robot_renders(images, titles=None, ncols=None, width=3.6) -> Figure:
     """A grid of rendered images (e.g. from :meth:`dgmp.sim.World.render`).
 
@@ -539,8 +771,9 @@ def alignment_rounds_figure(model, tol=None) -> Figure:
 
     Parameters
     ----------
-    model : dgmp.model.TaskModel
-        A learned model (``model.history``: one ``align.RoundRecord`` per round).
+    model : dgmp.model.TaskModel or dict of str to TaskModel
+        A learned model (``model.history``: one ``align.RoundRecord`` per round), or several
+        keyed by a label (e.g. ``{"cleaning": m1, "sugar": m2}``), drawn together.
     tol : float, optional
         The convergence threshold (``LearnOptions.tol``, slots) to draw.
 
@@ -548,35 +781,50 @@ def alignment_rounds_figure(model, tol=None) -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    h = model.history
-    if not h:
-        raise ValueError("model: has no alignment history (model.history is empty)")
-    rounds = np.array([r.round for r in h])
-    mean_change = np.array([r.mean_change for r in h])
-    max_change = np.array([r.max_change for r in h])
-    cost = np.array([r.total_cost for r in h])
-    weighted = np.array([r.metric == "mahalanobis" for r in h])
+    models = model if isinstance(model, dict) else {"": model}
+    for label, m in models.items():
+        if not m.history:
+            raise ValueError(f"model{f' {label!r}' if label else ''}: has no alignment history "
+                             f"(model.history is empty)")
     fig = Figure(figsize=(9.5, 3.6), layout="constrained")
     a, b = fig.subplots(1, 2)
-    later = rounds > 1
-    a.semilogy(rounds[later], mean_change[later], "o-", color="#1f4fd1", label="mean |Δg_i|")
-    a.semilogy(rounds[later], max_change[later], "s--", color="#8a3ab9", label="max |Δg_i|")
+    last = 1
+    titles = []
+    for k, (label, m) in enumerate(models.items()):
+        h = m.history
+        rounds = np.array([r.round for r in h])
+        mean_change = np.array([r.mean_change for r in h])
+        max_change = np.array([r.max_change for r in h])
+        cost = np.array([r.total_cost for r in h])
+        weighted = np.array([r.metric == "mahalanobis" for r in h])
+        later = rounds > 1
+        color = f"C{k}" if label else "#1f4fd1"
+        prefix = f"{label}: " if label else ""
+        a.semilogy(rounds[later], mean_change[later], "o-", color=color,
+                   label=f"{prefix}mean |Δg_i|")
+        a.semilogy(rounds[later], max_change[later], "s--", color=color, alpha=0.6,
+                   label=f"{prefix}max |Δg_i|")
+        b.plot(rounds[weighted], cost[weighted] / cost[weighted][0] if label else cost[weighted],
+               "o-", color=color, label=label or None)
+        last = max(last, int(rounds[-1]))
+        titles.append(f"{prefix}{m.rounds} rounds, {'converged' if m.converged else 'not converged'}")
     if tol is not None:
         a.axhline(tol, color="#d62728", lw=1, ls=":", label=f"tolerance {tol:g} slots")
-    a.set_xlabel("alignment round")
-    a.set_ylabel("change of the warps since the last round (slots)")
-    a.set_xticks(rounds)
-    a.set_xlim(0.5, rounds[-1] + 0.5)
-    a.set_title(f"{model.rounds} rounds, {'converged' if model.converged else 'not converged'}",
-                fontsize=10)
-    a.legend(fontsize=8)
-    b.plot(rounds[weighted], cost[weighted], "o-", color="#2e9d3a")
-    b.set_xlabel("alignment round")
-    b.set_ylabel("total weighted-DTW cost")
-    b.set_xticks(rounds)
-    b.set_xlim(0.5, rounds[-1] + 0.5)
-    b.set_title("cost under each round's own weights\n(round 1: Euclidean, not comparable)",
-                fontsize=9)
+    for ax in (a, b):
+        ax.set_xlabel("alignment round")
+        ax.set_xticks(np.arange(1, last + 1))
+        ax.set_xlim(0.5, last + 0.5)
+    a.set_ylabel("warp change since the last round (slots)")
+    a.set_title("; ".join(titles), fontsize=9)
+    fig.legend(*a.get_legend_handles_labels(), loc="outside lower center", fontsize=7,
+               ncols=min(len(a.get_lines()), 5))
+    if len(models) > 1 or next(iter(models)):
+        b.set_ylabel("weighted-DTW cost / its round-2 value")
+        b.legend(fontsize=8)
+    else:
+        b.set_ylabel("total weighted-DTW cost")
+    b.set_title("DTW cost under each round's own weights\n(they change every round; round 1 is "
+                "Euclidean)", fontsize=9)
     return fig
 
 
@@ -641,4 +889,227 @@ def spoon_tilt_figure(model, landmark="chair", carry=None) -> Figure:
     if carry.stop > carry.start:
         c.text(0.5 * (t[carry.start] + t[carry.stop - 1]), c.get_ylim()[1], "carry",
                ha="center", va="top", fontsize=8, color="0.35")
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Chapter 2: the demonstrations.
+
+def _phase_spans(ax, phases, names, alpha=0.10):
+    """Shade the named phases of one demonstration (start, end seconds) on a time axis."""
+    colors = {"dip": "#1f77b4", "scoop": "#1f77b4", "carry": "#2ca02c", "pour": "#d62728",
+              "wipe": "#2ca02c", "lower": "#1f77b4", "lift": "#1f77b4"}
+    for name in names:
+        if name in phases:
+            a, b = phases[name]
+            ax.axvspan(a, b, color=colors.get(name, "0.5"), alpha=alpha, lw=0, zorder=0)
+
+
+def demo_joints_figure(demos, shade: int | None = 0) -> Figure:
+    """The recorded joint angles of every demonstration over time, one panel per joint.
+
+    Parameters
+    ----------
+    demos : sequence of dgmp.demos.Demonstration
+        Overlaid, one colour each, on their own (unaligned) time axes.
+    shade : int, optional
+        Index of the demonstration whose constrained phases (dip/scoop, carry, pour; lower,
+        wipe, lift) are shaded; None for no shading.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import robot
+
+    fig = Figure(figsize=(12.5, 6.2), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True).ravel()
+    for j, ax in enumerate(axes):
+        for i, d in enumerate(demos):
+            ax.plot(d.t, np.degrees(d.q[:, j]), lw=1.0, color=f"C{i % 10}", label=d.name)
+        ax.set_title(robot.JOINT_NAMES[j], fontsize=10)
+        ax.axhline(np.degrees(robot.LOWER[j]), color="0.6", lw=0.7, ls=":")
+        ax.axhline(np.degrees(robot.UPPER[j]), color="0.6", lw=0.7, ls=":")
+        if shade is not None and demos[shade].phases:
+            _phase_spans(ax, demos[shade].phases, ("dip", "scoop", "carry", "pour", "lower",
+                                                   "wipe", "lift"))
+        if j % 3 == 0:
+            ax.set_ylabel("angle (deg)")
+        if j >= 3:
+            ax.set_xlabel("time (s)")
+    axes[0].legend(fontsize=7, ncol=2, loc="best")
+    return fig
+
+
+def demo_paths_figure(demos, scene=None, point: int = -1) -> Figure:
+    """The tool paths of the demonstrations in 3-D and from above.
+
+    Parameters
+    ----------
+    demos : sequence of dgmp.demos.Demonstration
+    scene : Scene, optional
+        Drawn in the top view (table, bowl, cup); default the nominal scene of the
+        demonstrations' task.  Every demonstration's own bowl (sugar) is outlined.
+    point : int
+        Which tracked point to draw (default the last: the spoon tip or the towel point).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.patches import Circle
+
+    from dgmp import robot, tasks
+    from dgmp.scene import BOWL
+
+    if scene is None:
+        scene = tasks.nominal_scene(demos[0].task)
+    fig = Figure(figsize=(12.5, 5.4), layout="constrained")
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 2, 2)
+    xy = _draw_scene_top(ax2, scene, None, demos[0].tool)
+    for i, d in enumerate(demos):
+        p = robot.tool_points(d.q, d.tool)[:, point]
+        color = f"C{i % 10}"
+        ax3.plot(p[:, 0], p[:, 1], p[:, 2], lw=1.0, color=color, label=d.name)
+        w = xy(p)
+        ax2.plot(w[:, 0], w[:, 1], lw=1.0, color=color, zorder=8)
+        if "bowl" in d.landmarks:
+            b = xy(d.landmarks["bowl"].position)[0]
+            ax2.add_patch(Circle(b, BOWL.radius, fill=False, ec=color, lw=0.8, ls="--", zorder=7))
+    h = scene.table.height
+    (x0, x1), (y0, y1) = scene.table.x_range, scene.table.y_range
+    X, Y = np.meshgrid([x0, x1], [y0, y1])
+    ax3.plot_surface(X, Y, np.full_like(X, h), color="#c9a47a", alpha=0.25)
+    for vessel, pose in scene.vessels():
+        a = np.linspace(0, 2 * np.pi, 60)
+        c = pose.position
+        for z in (0.0, vessel.height):
+            ax3.plot(c[0] + vessel.radius * np.cos(a), c[1] + vessel.radius * np.sin(a),
+                     np.full_like(a, c[2] + z), color="0.35", lw=0.8)
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.view_init(elev=28, azim=-135)
+    ax3.set_box_aspect((x1 - 0.0, 0.5, 0.3))
+    ax3.set_xlim(0.0, x1)
+    ax3.set_ylim(-0.3, 0.2)
+    ax3.set_zlim(0.0, 0.45)
+    ax3.legend(fontsize=7, loc="upper left")
+    name = robot.TOOLS[demos[0].tool].point_names[point]
+    ax3.set_title(f"{name} paths, 3-D", fontsize=10)
+    ax2.set_title(f"{name} paths from above (dashed: each demonstration's bowl)", fontsize=10)
+    return fig
+
+
+def demo_constraints_figure(demos) -> Figure:
+    """What the demonstrations keep and what they vary, per demonstration over time.
+
+    Sugar: (a) the spoon tilt (hand-to-tip from horizontal) and (b) the tip height above the
+    table, each demonstration's carry drawn bold.  Cleaning: (a) the towel point's height above
+    the table and (b) the distance travelled along the S-shaped wipe, each wipe drawn bold.
+
+    Parameters
+    ----------
+    demos : sequence of dgmp.demos.Demonstration
+        With ``phases`` (generated by :func:`dgmp.demos.demonstrate`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import demos as demos_mod
+    from dgmp import robot, tasks
+
+    table = tasks.TABLE.height
+    fig = Figure(figsize=(12.5, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    spoon = demos[0].tool == "spoon"
+    key = "carry" if spoon else "wipe"
+    for i, d in enumerate(demos):
+        color = f"C{i % 10}"
+        p = robot.tool_points(d.q, d.tool)
+        if spoon:
+            ya, yb = np.degrees(demos_mod.spoon_tilt(d.q)), p[:, 1, 2] - table
+        else:
+            ya = 1e3 * (p[:, 0, 2] - table)
+            yb = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p[:, 0, :2], axis=0), axis=1))]
+        m = np.zeros(len(d.t), bool)
+        if key in d.phases:
+            s, e = d.phases[key]
+            m = (d.t >= s) & (d.t <= e)
+            if not spoon:
+                yb = np.clip(yb - yb[np.argmax(m)], 0.0, None) * (d.t >= s)
+                yb = np.where(d.t > e, yb[np.flatnonzero(m)[-1]], yb)
+        for ax, y in ((a, ya), (b, yb)):
+            ax.plot(d.t, y, lw=0.7, color=color, alpha=0.5)
+            ax.plot(np.where(m, d.t, np.nan), np.where(m, y, np.nan), lw=2.0, color=color,
+                    label=d.name if ax is a else None)
+    if spoon:
+        a.axhline(np.degrees(demos_mod.MAX_TILT), color="k", lw=0.8, ls="--")
+        a.set_ylabel("spoon tilt (deg)")
+        a.set_title("(a) tilt: below 10 deg in every carry (bold)", fontsize=10)
+        b.set_ylabel("tip height above the table (m)")
+        b.set_title("(b) tip height: the carrying height varies", fontsize=10)
+    else:
+        a.set_ylabel("towel point above the table (mm)")
+        a.set_ylim(-5, 100)
+        a.set_title("(a) towel height: on the table in every wipe (bold)", fontsize=10)
+        b.set_ylabel("distance wiped along the S (m)")
+        b.set_title("(b) progress along the S: each demonstration has its own speed", fontsize=10)
+    for ax in (a, b):
+        ax.set_xlabel("time (s)")
+    a.legend(fontsize=7, ncol=2)
+    return fig
+
+
+def grain_figure(result, title: str = "") -> Figure:
+    """The sugar-grain simulation of one trajectory: where the grains are over time and at the end.
+
+    Parameters
+    ----------
+    result : dgmp.sim.SugarResult
+        From :func:`dgmp.sim.simulate_sugar` with ``record=True``.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = Figure(figsize=(12.5, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2, width_ratios=(1.6, 1.0))
+    h = result.history
+    if h is not None:
+        for key, color in (("spoon", "#7f7f7f"), ("cup", "#d62728"), ("bowl", "#1f77b4"),
+                           ("spilled", "#ff7f0e")):
+            a.plot(h["t"], h[key], lw=1.4, color=color, label=f"in the {key}" if key != "spilled"
+                   else "spilled")
+        a.axvline(result.load_time, color="k", lw=0.8, ls=":")
+        a.annotate("grains loaded", (result.load_time, result.n_grains), fontsize=8,
+                   xytext=(4, -12), textcoords="offset points")
+    a.set_xlabel("time (s)")
+    a.set_ylabel("grains")
+    a.legend(fontsize=8)
+    a.set_title(f"(a) {result.n_grains} grains: {result.in_cup} in the cup, {result.spilled} "
+                f"spilled, {result.in_spoon} left in the spoon", fontsize=10)
+    P = result.final_positions
+    if P is not None:
+        colors = {"cup": "#d62728", "spoon": "#7f7f7f", "bowl": "#1f77b4", "spilled": "#ff7f0e"}
+        for where in ("cup", "spoon", "bowl", "spilled"):
+            m = np.asarray(result.where) == where
+            if m.any():
+                b.scatter(-P[m, 1], P[m, 0], s=12, color=colors[where], label=where, zorder=3)
+        from matplotlib.patches import Circle
+
+        for name, (c, r) in result.vessels.items():
+            b.add_patch(Circle((-c[1], c[0]), r, fill=False, ec="0.3", lw=1.0))
+            b.annotate(name, (-c[1], c[0] + r + 0.006), ha="center", fontsize=8)
+        b.set_aspect("equal")
+        b.set_xlabel("$-y$ (m)")
+        b.set_ylabel("$x$ (m)")
+        b.legend(fontsize=8)
+    b.set_title("(b) grains at the end, from above", fontsize=10)
+    if title:
+        fig.suptitle(title, fontsize=11)
     return fig

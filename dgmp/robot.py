@@ -661,8 +661,50 @@ def fk(Q, tool="spoon") -> Kinematics:
     return Kinematics(frames, points)
 
 
+def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """World positions of points fixed in the ``r_gripper`` (hand) frame, without link frames.
+
+    The chain is walked backward from the hand to the base: a point v in a link frame is
+    ``origin + Rot(q_j) v`` in its parent frame, where the rotation about the joint's x, y or
+    z axis mixes two coordinates.  That is 6 planar rotations and a few constant offsets per
+    point, against the 9 full 3 x 3 frame products of :func:`fk`.
+
+    Parameters
+    ----------
+    Q : ndarray, shape (N, 6)
+        Joint angles, radians.
+    local : ndarray, shape (P, 3)
+        Points in the ``r_gripper`` frame, metres.
+
+    Returns
+    -------
+    ndarray, shape (N, P, 3)
+        World positions, metres.
+    """
+    cos, sin = np.cos(Q.T), np.sin(Q.T)                   # (6, N)
+    v = [local[:, a, None] for a in range(3)]             # coordinates, each (P, 1) then (P, N)
+    link = LINK_NAMES.index("r_gripper")
+    while link >= 0:
+        _, parent, origin, joint, _ = _CHAIN[link]
+        if joint is not None:                             # v <- Rot(q_joint) v
+            i, k = _PLANE[_AXIS_INDEX[joint]]
+            c, s = cos[joint], sin[joint]
+            v[i], v[k] = c * v[i] - s * v[k], s * v[i] + c * v[k]
+        for a in range(3):                                # v <- origin + v
+            if origin[a] != 0.0:
+                v[a] = v[a] + origin[a]
+        link = parent
+    out = np.empty((Q.shape[0], local.shape[0], 3))
+    for a in range(3):
+        out[:, :, a] = np.broadcast_to(v[a], (local.shape[0], Q.shape[0])).T
+    return out
+
+
 def tool_points(Q, tool="spoon") -> np.ndarray:
     """Tracked tool points in the world frame.
+
+    Computed without building link frames (:func:`_points_in_world`); equal to
+    ``fk(Q, tool).points`` to rounding (``tests/test_robot.py``).
 
     Parameters
     ----------
@@ -676,7 +718,9 @@ def tool_points(Q, tool="spoon") -> np.ndarray:
     ndarray, shape (N, P, 3)
         Positions, metres.
     """
-    return fk(Q, tool).points
+    Q = as_batch(Q)
+    tool = get_tool(tool)
+    return _points_in_world(Q, tool.points @ tool.mount.T)  # tool frame -> r_gripper frame
 
 
 def _joint_axes(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -692,7 +736,8 @@ def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
 
     For revolute joint j with world axis a_j through o_j, a point p moves as
     dp/dq_j = a_j x (p - o_j); every tracked point is downstream of all six
-    joints.
+    joints.  Axes and joint positions come straight from :func:`chain_columns`
+    (no 4 x 4 frames).
 
     Parameters
     ----------
@@ -707,12 +752,21 @@ def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
         Rows ordered point by point (x, y, z of point 0, then point 1, ...),
         metres per radian.
     """
-    kin = fk(Q, tool)
-    axes, origins = _joint_axes(kin.frames)
-    lever = kin.points[:, :, None, :] - origins[:, None, :, :]          # (N, P, 6, 3)
-    J = np.cross(axes[:, None, :, :], lever)                              # (N, P, 6, 3)
-    n, p = kin.points.shape[:2]
-    return J.transpose(0, 1, 3, 2).reshape(n, 3 * p, 6)
+    Q = as_batch(Q)
+    tool = get_tool(tool)
+    cols = chain_columns(Q, tool.mount)
+    C, p = cols[-1]
+    pts = np.einsum("jin,kj->kin", C, tool.points) + p[None]       # (P, 3, N) world
+    n, P = Q.shape[0], len(tool.points)
+    J = np.empty((n, P, 3, len(JOINT_NAMES)))
+    for j, link in enumerate(_JOINT_LINK):
+        Cl, o = cols[link]
+        a = Cl[_AXIS_INDEX[j]]                                        # world axis a_j, (3, N)
+        lever = pts - o[None]                                         # p - o_j, (P, 3, N)
+        J[:, :, 0, j] = (a[1] * lever[:, 2] - a[2] * lever[:, 1]).T   # a_j x (p - o_j)
+        J[:, :, 1, j] = (a[2] * lever[:, 0] - a[0] * lever[:, 2]).T
+        J[:, :, 2, j] = (a[0] * lever[:, 1] - a[1] * lever[:, 0]).T
+    return J.reshape(n, 3 * P, len(JOINT_NAMES))
 
 
 def solve_ik(targets, tool="spoon", q0=None, *, up=None, up_weight: float = 0.05,
@@ -799,7 +853,7 @@ def solve_ik(targets, tool="spoon", q0=None, *, up=None, up_weight: float = 0.05
         JtJ = J.transpose(0, 2, 1) @ J + damping * np.eye(6)
         step = np.linalg.solve(JtJ, -(J.transpose(0, 2, 1) @ res[:, :, None]))[:, :, 0]
         Q = np.clip(Q + step, LOWER, UPPER)
-    err = np.linalg.norm(fk(Q, tool).points - targets, axis=2).max(axis=1)
+    err = np.linalg.norm(tool_points(Q, tool) - targets, axis=2).max(axis=1)
     return Q, err
 
 

@@ -192,3 +192,13 @@ def test_level_section_finds_the_longest_level_run_of_all_demonstrations():
     assert features.level_section(np.zeros(5), 0.0) == slice(0, 5)
     with pytest.raises(ValueError, match="max_tilt"):
         features.level_section(tilt, -1.0)
+
+
+def test_longest_run_known_answers():
+    """The longest run of True, the first on ties, empty when there is none."""
+    assert features.longest_run([0, 1, 1, 0, 1, 1, 1, 0]) == slice(4, 7)
+    assert features.longest_run([1, 1, 0, 1, 1]) == slice(0, 2)
+    assert features.longest_run([1, 1, 1]) == slice(0, 3)
+    assert features.longest_run([0, 0]) == slice(0, 0)
+    with pytest.raises(ValueError, match="mask"):
+        features.longest_run(np.ones((2, 2)))

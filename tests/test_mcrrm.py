@@ -435,3 +435,58 @@ def test_planar_problem_pickles(problem):
     a = plan_mcrrm(problem, MCRRMOptions(max_samples=300), rng=0)
     b = plan_mcrrm(again, MCRRMOptions(max_samples=300), rng=0)
     assert a.cost == b.cost and np.array_equal(a.q, b.q)
+
+
+# --- pruning by a cost bound ---------------------------------------------------------------
+
+class HalfCost:
+    """A valid lower bound of a cost: half of it (picklable)."""
+
+    def __init__(self, cost):
+        self.cost = cost
+
+    def __call__(self, Q, t):
+        return 0.5 * self.cost(Q, t)
+
+
+def loop_problem(T=120):
+    """A guiding path that comes back near its start (most of a circle), a box on its way."""
+    from dgmp.planar import MahalanobisCost, PolygonCollision, PolygonEdges, guide_covariances
+
+    a = np.linspace(0.0, 1.95 * np.pi, T)
+    guide = np.column_stack([0.5 + 0.3 * np.cos(a), 0.5 + 0.3 * np.sin(a)])
+    cov = guide_covariances(guide)
+    box = [np.array([[0.1, 0.42], [0.3, 0.42], [0.3, 0.58], [0.1, 0.58]])]
+    return PlanningProblem(np.zeros(2), np.ones(2), guide, cov, MahalanobisCost(guide, cov, 0.01),
+                           PolygonCollision(box), PolygonEdges(box))
+
+
+@pytest.mark.parametrize("lazy", [True, False])
+def test_pruning_by_a_cost_bound_keeps_every_anytime_cost(lazy):
+    """With a lower bound of H, edges that cannot beat the best path are skipped: same history."""
+    from dataclasses import replace
+
+    p = loop_problem()
+    bounded = replace(p, cost_bound=HalfCost(p.cost))
+    o = MCRRMOptions(max_samples=1500, lazy=lazy)
+    a, b = plan_mcrrm(p, o, rng=3), plan_mcrrm(bounded, o, rng=3)
+    assert a.solved and [h[:2] for h in a.history] == [h[:2] for h in b.history]
+    assert b.stats.edges_pruned > 0 and a.stats.edges_pruned == 0  # it did prune here
+    assert b.stats.edges_added < a.stats.edges_added
+    assert np.array_equal(a.q, b.q)
+
+
+def test_partial_edge_terms_are_a_subset_ending_at_x2():
+    """_edge_terms(max_terms=m) keeps m evenly spaced terms of each long edge, the last at x2."""
+    from dgmp.mcrrm import _edge_terms
+
+    X1, X2 = np.zeros((2, 2)), np.ones((2, 2))
+    t1, t2 = np.array([0, 5]), np.array([40, 8])
+    P, tt, off = _edge_terms(X1, X2, t1, t2)
+    Ps, tts, offs = _edge_terms(X1, X2, t1, t2, max_terms=16)
+    assert list(offs) == [0, 16] and len(tts) == 16 + 3
+    assert set(tts[:16]) <= set(tt[:40]) and tts[15] == 40 and list(tts[16:]) == [6, 7, 8]
+    for k, slot in enumerate(tts):  # each kept term is the full set's term of that slot
+        e = 0 if k < 16 else 1
+        full = np.flatnonzero((tt == slot) & (np.arange(len(tt)) >= off[e]))[0]
+        assert np.array_equal(Ps[k], P[full])

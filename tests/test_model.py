@@ -402,3 +402,25 @@ def test_learn_rejects_bad_demonstrations(joint_set):
         model.LearnOptions(point_floor=0.0)
     with pytest.raises(ValueError, match="ridge"):
         model.LearnOptions(ridge=-1.0)
+
+
+def test_phase_slots_maps_recorded_phases_onto_the_aligned_axis():
+    """A slot is in a phase when every demonstration's sample read there is in its span (known answer)."""
+    from dgmp.demos import Demonstration
+    q = lambda n: np.zeros((n, 6))                                  # noqa: E731
+    a = Demonstration(t=np.arange(10.0), q=q(10), phases={"carry": (3.0, 6.0)}, name="a")
+    b = Demonstration(t=0.5 * np.arange(20.0), q=q(20), phases={"carry": (3.9, 7.0)}, name="b")
+    # slot s reads sample s of a (time s) and sample 2s of b (time s)
+    fake = types.SimpleNamespace(T=10, taus=np.stack([np.arange(10.0), 2.0 * np.arange(10.0)]))
+    assert model.phase_slots(fake, [a, b], "carry") == slice(4, 7)
+    # fractional reads are timed by interpolation: b read half a sample later is 0.25 s later
+    fake.taus[1] += 0.5
+    assert model.phase_slots(fake, [a, b], "carry") == slice(4, 7)
+    fake.taus[1] += 1.0                                             # now b is at s + 0.75 s
+    assert model.phase_slots(fake, [a, b], "carry") == slice(4, 7)
+    fake.taus[1] = 2.0 * np.arange(10.0) + 2.4                      # b at s + 1.2 s: slot 6 out
+    assert model.phase_slots(fake, [a, b], "carry") == slice(3, 6)
+    with pytest.raises(ValueError, match="b: no phase 'wipe'"):
+        model.phase_slots(fake, [b, a], "wipe")
+    with pytest.raises(ValueError, match="demos: 1 demonstrations"):
+        model.phase_slots(fake, [a], "carry")

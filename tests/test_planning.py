@@ -9,7 +9,8 @@ import pytest
 import planning_fixtures as pf
 from dgmp import planning, robot, tasks
 from dgmp.collision import Checker
-from dgmp.mcrrm import Plan, guide_components, trajectory_cost
+from dgmp.mcrrm import (Plan, convergence_stop, guide_components, has_converged,
+                         trajectory_cost)
 from dgmp.scene import Obstacle, Pose
 from dgmp.sim import World
 
@@ -287,3 +288,152 @@ def test_write_plan_csv_refuses_bad_arrays(tmp_path):
     with pytest.raises(ValueError, match="increase"):
         planning.write_plan_csv(tmp_path / "p.csv", np.zeros(2), np.zeros((2, 6)))
     assert not any(tmp_path.iterdir())
+
+
+# --- the default stopping rule -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def full_2k(jar_problem):
+    """MC-RRM around the jar for 2000 samples without early stop (seed 1: converges at 1250
+    with a 400-sample window)."""
+    return planning.plan_problem(jar_problem, "mcrrm", samples=2000, seed=1, converge_window=None)
+
+
+def test_stopping_rule_stops_where_the_full_run_says(jar_problem, full_2k):
+    """An early-stopped run ends exactly where convergence_stop reads it off the full run's history."""
+    stopped = planning.plan_problem(jar_problem, "mcrrm", samples=2000, seed=1,
+                                    converge_window=400, converge_rtol=0.01)
+    stop = convergence_stop(full_2k.history, 400, 0.01)
+    assert full_2k.samples == 2000 and stop is not None and stop[0] < 2000  # it converges here
+    assert stopped.samples == stop[0] and stopped.cost == stop[1]
+    n = len(stopped.history)
+    assert [h[:2] for h in stopped.history] == [h[:2] for h in full_2k.history[:n]]
+    old = [c for s, c, _ in full_2k.history if s <= stop[0] - 400][-1]
+    assert old - stop[1] <= 0.01 * stop[1]  # the rule held at the stop ...
+    assert not any(has_converged(full_2k.history[:i + 1], 400, 0.01) for i in range(n - 1))
+
+
+def test_plan_problem_applies_the_default_rule(jar_problem, full_2k, monkeypatch):
+    """plan_problem uses CONVERGE_WINDOW/RTOL for MC-RRM unless told otherwise (None: whole budget)."""
+    monkeypatch.setattr(planning, "CONVERGE_WINDOW", 400)
+    default = planning.plan_problem(jar_problem, "mcrrm", samples=2000, seed=1)
+    stop = convergence_stop(full_2k.history, 400, planning.CONVERGE_RTOL)
+    assert (default.samples, default.cost) == stop[:2] and default.samples < 2000
+    whole = planning.plan_problem(jar_problem, "mcrrm", samples=1300, seed=1, converge_window=None)
+    assert whole.samples == 1300
+
+
+def test_has_converged_known_answers():
+    """has_converged compares the best cost one window back with the current best, relative to it."""
+    h = [(100, 10.0, 0.1), (200, 9.0, 0.2), (1200, 8.95, 1.0)]
+    assert has_converged(h, 1000, 0.01)            # 9.0 - 8.95 <= 0.0895
+    assert not has_converged(h, 1000, 0.001)
+    assert not has_converged(h, 1101, 0.5)          # nothing a window back yet
+    assert not has_converged([], 10, 1.0)
+    assert convergence_stop(h, 1000, 0.01) == (1200, 8.95, 1.0)
+    assert convergence_stop(h, 1000, 0.001) is None
+
+
+# --- benchmark figures ---------------------------------------------------------------------
+
+def test_anytime_benchmark_figures(model):
+    """anytime_benchmark runs each method on each scene for the whole budget and reports the issue's keys."""
+    scenes = {"none": tasks.nominal_scene("sugar"), "jar": pf.jar_scene()}
+    out = planning.anytime_benchmark(model, scenes, ("mcrrm", "prm"), samples=1000, seed=0,
+                                     window=300, rtol=0.05)
+    keys = {"first_solution_s", "converged_s", "samples_per_s", "cost_1k", "cost_10k",
+            "cost_100k", "stop_samples", "stop_cost", "build_s", "guide_components"}
+    for scene in scenes:
+        for method in ("mcrrm", "prm"):
+            assert keys <= set(out[scene][method])
+    free, jar = out["none"]["mcrrm"], out["jar"]["mcrrm"]
+    assert free["samples"] == 0 and free["cost_1k"] == free["cost_100k"] == free["cost"]
+    assert free["stop_samples"] == 0 and free["guide_components"] == 1
+    assert jar["samples"] == 1000 and jar["cost_1k"] == jar["cost"] and jar["cost_10k"] is None
+    assert jar["guide_components"] == 2
+    assert out["jar"]["prm"]["samples"] == 1000  # PRM also ran the whole budget
+    if jar["stop_samples"] is not None:
+        assert jar["stop_cost"] >= jar["cost"] and jar["stop_samples"] <= 1000
+
+
+def test_bench_plan_json(capsys, tmp_path, monkeypatch):
+    """python -m dgmp.bench plan --samples N --json prints one JSON object with the issue's keys
+    (here without demonstrations: the stand-in model, labelled so)."""
+    import json
+
+    from dgmp import bench
+
+    monkeypatch.setattr(bench, "SUGAR_DEMOS", tmp_path)  # empty: no demonstrations
+    assert bench.main(["plan", "--samples", "200", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["benchmark"] == "plan" and result["samples"] == 200
+    assert result["model"].startswith("STAND-IN")
+    for scene in ("none", "jar", "canister"):
+        for method in ("mcrrm", "prm"):
+            fig = result["results"][scene][method]
+            for key in ("first_solution_s", "converged_s", "samples_per_s", "cost_1k",
+                        "cost_10k", "cost_100k"):
+                assert key in fig
+
+
+# --- Figure 5 and the chapter-4 figures ----------------------------------------------------
+
+def test_best_cost_curve_known_answer():
+    """best_cost_curve is the step function of the history: nan before the first solution and after the end."""
+    from dgmp.plots import best_cost_curve
+
+    h = [(100, 5.0, 0.1), (300, 4.0, 0.3)]
+    got = best_cost_curve(h, np.array([50, 100, 200, 300, 400]))
+    assert np.isnan(got[0]) and np.isnan(got[-1]) and list(got[1:4]) == [5.0, 5.0, 4.0]
+
+
+def test_figure5_draws_every_method_on_log_axes(jar_plan):
+    """figure5 draws one labelled curve per method on log-log axes and refuses an empty method."""
+    from matplotlib.figure import Figure
+
+    from dgmp.plots import figure5
+
+    other = [(s, 3 * c, sec) for s, c, sec in jar_plan.history]
+    fig = figure5({"MC-RRM": [jar_plan.history, jar_plan.history], "PRM": [other]})
+    ax = fig.axes[0]
+    assert isinstance(fig, Figure) and ax.get_xscale() == ax.get_yscale() == "log"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len(labels) == 2 and labels[0].startswith("MC-RRM") and labels[1].startswith("PRM")
+    with pytest.raises(ValueError, match="histories"):
+        figure5({"PRM": []})
+
+
+def test_guide_figures(model):
+    """The chapter-4 figures draw the guide against the mean; a guide of the wrong shape is refused."""
+    from dgmp import plots
+
+    guide = pf.carry_path(T)
+    hit = Checker(pf.jar_scene(), "spoon").in_collision(guide)
+    assert len(plots.guide_joints_figure(model, guide, hit).axes) == 6
+    assert len(plots.guide_task_figure(model, pf.jar_scene(), guide, hit).axes) == 2
+    with pytest.raises(ValueError, match="guide"):
+        plots.guide_joints_figure(model, guide[:10])
+
+
+# --- the cost bound used for pruning -------------------------------------------------------
+
+def test_joint_term_bound_is_the_joint_term_of_h(model, jar_problem):
+    """cost_bound = joint term of H + floor (model.terms column 0), never above the cost."""
+    rng = np.random.default_rng(5)
+    Q = jar_problem.guide[rng.integers(0, T, 300)] + rng.normal(0, 0.2, (300, 6))
+    t = rng.integers(0, T, 300)
+    terms = model.cost(pf.jar_scene()).terms(Q, t)
+    bound = jar_problem.cost_bound(Q, t)
+    assert np.allclose(bound, terms[:, 0] + planning.COST_FLOOR, rtol=1e-12)
+    assert np.all(bound <= jar_problem.cost(Q, t)) and np.any(terms[:, 1:].sum(1) > 1)
+
+
+def test_pruning_keeps_the_robot_history(jar_problem, jar_plan):
+    """Without the cost bound (no pruning) MC-RRM around the jar has the same anytime costs."""
+    from dataclasses import replace
+
+    unbounded = planning.plan_problem(replace(jar_problem, cost_bound=None), "mcrrm",
+                                      samples=600, seed=0)
+    assert [h[:2] for h in unbounded.history] == [h[:2] for h in jar_plan.history]
+    assert unbounded.stats.edges_pruned == 0
+    assert unbounded.stats.edges_added == jar_plan.stats.edges_added + jar_plan.stats.edges_pruned

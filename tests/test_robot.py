@@ -241,3 +241,19 @@ def test_rest_pose_is_within_limits_and_seated():
     assert robot.REST_Q[0] == 0.0
     hand = robot.tool_points(robot.REST_Q, "spoon")[0, 0]
     assert hand[2] < 0.2 and hand[1] < -0.1
+
+
+# --- lean tool points (added with the planner speed-up, helper C3) ---------------------------
+
+@pytest.mark.parametrize("tool", ["spoon", "towel"])
+def test_lean_tool_points_equal_fk_points(tool):
+    """tool_points (backward chain walk, no frames) equals the points of fk's 4x4 frames to 1e-14 m."""
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(500, 6))
+    kin = robot.fk(Q, tool)
+    np.testing.assert_allclose(robot.tool_points(Q, tool), kin.points, rtol=0, atol=1e-14)
+    # independent reference: the tool frame applied to the tool's points by hand
+    tool_obj = robot.get_tool(tool)
+    F = kin.frame("tool")
+    ref = np.einsum("nij,pj->npi", F[:, :3, :3], tool_obj.points) + F[:, None, :3, 3]
+    np.testing.assert_allclose(robot.tool_points(Q, tool), ref, rtol=0, atol=1e-14)

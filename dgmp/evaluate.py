@@ -1,0 +1,678 @@
+"""Success and feasibility of a plan in a scene (Sec. 4, the sugar experiment).
+
+The paper judges every executed plan on the real Nao: "A test case was considered *successful*
+if the robot (1) scoops sugar from the bowl and transfers it to the cup without spilling on the
+table or obstacle, and (2) does not contact the obstacle, bowl, or cup. We considered a test
+case to be *feasible* if it was possible for the robot to successfully accomplish the task given
+its kinematic constraints."  Here the real robot is the PyBullet world of :mod:`dgmp.sim`:
+
+:func:`evaluate`
+    executes a timed joint trajectory (``t`` seconds, ``q`` radians, e.g. from
+    :func:`dgmp.planning.timed_trajectory` or a ``PLAN.csv``): the contact check below, and
+    the sugar-grain simulation :func:`dgmp.sim.simulate_sugar` with the grains put into the
+    spoon when the scoop ends.  It returns the fields of a ``RESULTS.csv`` row (DESIGN.md)
+    except ``feasible``, plus the details.
+:func:`contact_report`
+    the contact part: every configuration of the trajectory, densified so that no joint moves
+    more than :data:`CHECK_STEP` between checked configurations, is queried in PyBullet
+    (``getClosestPoints``) against the table (except for the towel, which wipes it), floor,
+    chair, bowl, cup, obstacles and the robot's own body (the link pairs of
+    :mod:`dgmp.robot`); a negative signed distance is a contact.  The one contact allowed is the
+    spoon touching the *inside* of the bowl while it scoops (the paper forbids contact with the
+    bowl's outside and rim, and scraping the bowl is part of scooping), down to
+    :data:`SCRAPE_DEPTH`.  The minimum clearance is the smallest signed distance, capped at
+    :data:`CLEARANCE_CAP` (the sign says contact; an allowed scrape counts as 0).
+:func:`feasibility`
+    the criterion that does not depend on the planner being judged (see its docstring).
+
+When the scoop ends
+-------------------
+The sugar in the bowl is not simulated: grains are put into the spoon tray at ``load_time``,
+the end of the scoop.  Two rules give it:
+
+* :func:`scoop_end_index` (any trajectory, e.g. ``dgmp evaluate`` of a bare ``PLAN.csv``): the
+  first configuration after the spoon tip has dipped into the bowl (inside the rim's radius,
+  between its base and its top) at which the tip is back above the rim by
+  :data:`LIFT_MARGIN` and the tray is level (its normal within :data:`LEVEL_TOL` of the
+  bowl's up axis).  A trajectory that never dips has not scooped: nothing is loaded and it
+  fails.
+* :func:`plan_load_time` (a plan on the aligned time axis, as :mod:`dgmp.experiment` runs
+  them): the grains are loaded when the executed plan reaches the aligned slot at which the
+  scoop ends, wherever its spoon is then.  That slot comes from the demonstrations when they
+  recorded their phases (:func:`scoop_end_slot`: the end of the ``"scoop"`` phase, read
+  through the model's alignment), else from the scene's *guiding path*, the model's own
+  motion, by the geometric rule above; a model whose guiding path never dips (e.g. one
+  learned from carries only) is loaded at slot 0.  The same moment for every method, so a
+  plan that does not know the task (RRT) is given the sugar like the others and judged on
+  what it does with it, which is how the paper reports RRT ("it always spills the sugar").
+
+Thresholds
+----------
+:data:`GRAINS` = 40 grains fill the spoon's tray with one layer (the grid of
+:func:`dgmp.sim.simulate_sugar` holds 40).  :data:`DELIVERED_MIN` = 0.8 and
+:data:`SPILLED_MAX` = 0.10 (fractions of the loaded grains): "transfers it to the cup" is read
+as most of the scoop arriving, and "without spilling" as at most one grain in ten outside cup,
+spoon and bowl.  Measured with the grain simulation: the demonstrations deliver 95-100% and
+spill 0-5% (a grain or two bouncing off the cup's rim), while a tray tipped 60 degrees in
+mid-carry loses 15-17% and one tipped past its walls most of its load; the threshold sits
+between them.  (A part-filled tray is more forgiving: with 30 grains a 60-degree tilt spills
+0-3 of them, since the grains slide into the corner that the 8 mm walls make with the floor.)
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dgmp import robot, tasks
+from dgmp.baselines import RRTOptions, plan_rrt
+from dgmp.collision import Checker
+from dgmp.mcrrm import PlanningProblem
+from dgmp.scene import BOWL, Scene
+
+__all__ = [
+    "DELIVERED_MIN", "SPILLED_MAX", "CHECK_STEP", "CLEARANCE_CAP", "SCRAPE_DEPTH", "LEVEL_TOL",
+    "LIFT_MARGIN", "GRAINS", "FEASIBILITY_SAMPLES", "ContactReport", "contact_report",
+    "scoop_end_index", "phase_slots", "scoop_end_slot", "plan_load_time", "plan_slots",
+    "evaluate", "feasibility", "task_poses",
+]
+
+DELIVERED_MIN = 0.8
+"""Success needs at least this fraction of the loaded grains in the cup (see module docstring)."""
+SPILLED_MAX = 0.10
+"""Success allows at most this fraction of the loaded grains outside cup, spoon and bowl."""
+CHECK_STEP = 0.02
+"""Largest joint change between contact-checked configurations, radians (the planner's edge step)."""
+CLEARANCE_CAP = 0.02
+"""Clearances are measured up to this distance, metres (PyBullet's closest-point queries get
+slow beyond it); a trajectory that never comes closer reports exactly this value."""
+SCRAPE_DEPTH = 0.002
+"""The spoon may touch the inside of the bowl to this depth, metres, without it counting."""
+LEVEL_TOL = np.radians(15.0)
+"""A tray whose normal is within this angle of vertical is level, radians."""
+LIFT_MARGIN = 0.01
+"""The scoop ends when the tip is this far above the bowl's rim (and the tray level), metres."""
+GRAINS = 40
+"""Sugar grains loaded into the spoon (a full layer of the tray)."""
+FEASIBILITY_SAMPLES = 20_000
+"""Sample budget of each connecting search of :func:`feasibility`."""
+
+
+# ---------------------------------------------------------------------------
+# Contacts and clearance.
+
+@dataclass
+class ContactReport:
+    """What the robot touched while executing a trajectory.
+
+    Attributes
+    ----------
+    min_clearance : float
+        Smallest signed distance over the counted pairs, metres, capped at ``cap``; negative
+        when something was contacted (an allowed scrape of the bowl's inside counts as 0).
+    collided : bool
+        Whether a counted pair was in contact (signed distance < 0) at some configuration.
+    contacts : dict of str to float
+        Each contacted object (``"table"``, ``"floor"``, ``"chair"``, ``"bowl"``, ``"cup"``,
+        an obstacle's name, ``"self"``) and the first time it was touched, seconds.
+    nearest : str
+        The object at the minimum clearance (``""`` if nothing came within ``cap``).
+    checked : int
+        Number of configurations queried.
+    """
+
+    min_clearance: float
+    collided: bool
+    contacts: dict = field(default_factory=dict)
+    nearest: str = ""
+    checked: int = 0
+
+
+def _densify(t: np.ndarray, q: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Insert configurations on each straight step so no joint moves more than ``step``."""
+    if len(q) < 2:
+        return t, q
+    n = np.maximum(np.ceil(np.abs(np.diff(q, axis=0)).max(axis=1) / step).astype(int), 1)
+    k = np.repeat(np.arange(len(n)), n)
+    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / n[k]
+    Q = np.vstack([q[k] + frac[:, None] * (q[k + 1] - q[k]), q[-1:]])
+    T = np.concatenate([t[k] + frac * (t[k + 1] - t[k]), t[-1:]])
+    return T, Q
+
+
+def _bowl_inner_distance(r: float, z: float) -> float:
+    """Distance in the (r, z) profile plane from a point to the bowl's inner surface, metres.
+
+    The inner surface is the profile from the rim's inner edge down the wall to the floor and
+    the axis: the points of :data:`dgmp.scene.BOWL` after the outermost rim point.
+    """
+    prof = BOWL.profile
+    start = int(np.argmax(prof[:, 0])) + 1          # (0.062, 0.045) is the outer rim edge
+    inner = prof[start:]
+    best = np.inf
+    for a, b in zip(inner[:-1], inner[1:]):
+        ab = b - a
+        s = np.clip(((r - a[0]) * ab[0] + (z - a[1]) * ab[1]) / float(ab @ ab), 0.0, 1.0)
+        best = min(best, float(np.hypot(r - a[0] - s * ab[0], z - a[1] - s * ab[1])))
+    return best
+
+
+class _Queries:
+    """The counted PyBullet queries of a world, labelled by the object they concern."""
+
+    def __init__(self, world):
+        self.world = world
+        li = world.link_index
+        env = robot.env_links(world.tool)
+        names = [ob.name for ob in world.scene.obstacles]
+        labels = [n if names.count(n) == 1 else f"{n}[{i}]" for i, n in enumerate(names)]
+        bodies = [("table", world.table, env["table"]), ("floor", world.floor, env["other"]),
+                  ("chair", world.chair, env["other"])]
+        bodies += [(name, getattr(world, name), env["other"]) for name in ("bowl", "cup")
+                   if getattr(world, name) is not None]
+        bodies += [(lab, b, env["other"]) for lab, b in zip(labels, world.obstacles)]
+        self.env = [(lab, body, {li[l] for l in links}) for lab, body, links in bodies]
+        self.self_pairs = [(li[a], li[b]) for a, b in robot.SELF_PAIRS]
+        self.tool_link = li["tool"]
+        bowl = world.scene.landmarks.get("bowl")
+        self.bowl2world = None if bowl is None else (bowl.rotation, bowl.position)
+
+    def allowed(self, label: str, link: int, point_on_b, distance: float) -> bool:
+        """Whether a contact is the spoon scraping the bowl's inside (shallower than SCRAPE_DEPTH)."""
+        if label != "bowl" or link != self.tool_link or self.bowl2world is None:
+            return False
+        if self.world.tool.name != "spoon" or distance < -SCRAPE_DEPTH:
+            return False
+        R, o = self.bowl2world
+        p = R.T @ (np.asarray(point_on_b) - o)
+        return (p[2] < BOWL.height - 1e-3
+                and _bowl_inner_distance(float(np.hypot(p[0], p[1])), float(p[2])) < 1e-3)
+
+    def distances(self, cap: float) -> dict:
+        """Smallest counted signed distance per object at the current state (objects within cap)."""
+        import pybullet as pb
+
+        c, rob = self.world.client, self.world.robot
+        out = {}
+        for label, body, links in self.env:
+            for pt in pb.getClosestPoints(rob, body, cap, physicsClientId=c):
+                if pt[3] not in links:
+                    continue
+                d = pt[8]
+                if d < 0 and self.allowed(label, pt[3], pt[6], d):
+                    d = 0.0
+                if d < out.get(label, np.inf):
+                    out[label] = d
+        for a, b in self.self_pairs:
+            for pt in pb.getClosestPoints(rob, rob, cap, linkIndexA=a, linkIndexB=b,
+                                          physicsClientId=c):
+                if pt[8] < out.get("self", np.inf):
+                    out["self"] = pt[8]
+        return out
+
+
+def contact_report(world, t, q, step: float = CHECK_STEP, cap: float = CLEARANCE_CAP
+                   ) -> ContactReport:
+    """Contacts and minimum clearance of a joint trajectory in a PyBullet world.
+
+    The robot is placed (teleported) at every configuration of the trajectory, densified so
+    that no joint moves more than ``step`` between checked configurations; the commanded
+    trajectory is checked, not the simulated tracking of it (position control follows it to
+    well under a millimetre).
+
+    Parameters
+    ----------
+    world : dgmp.sim.World
+        The scene's world (its tool decides whether the table counts).
+    t : array_like, shape (K,)
+        Seconds.
+    q : array_like, shape (K, 6)
+        Radians.
+    step : float
+        Radians.
+    cap : float
+        Metres.
+
+    Returns
+    -------
+    ContactReport
+    """
+    t = np.asarray(t, float)
+    q = robot.as_batch(q)
+    if t.shape != (len(q),):
+        raise ValueError(f"t: expected shape ({len(q)},), got {t.shape}")
+    T, Q = _densify(t, q, step)
+    queries = _Queries(world)
+    best, nearest, contacts = cap, "", {}
+    for ti, qi in zip(T, Q):
+        world.set_q(qi)
+        for label, d in queries.distances(cap).items():
+            if d < 0 and label not in contacts:
+                contacts[label] = float(ti)
+            if d < best:
+                best, nearest = d, label
+    return ContactReport(min_clearance=float(best), collided=bool(contacts), contacts=contacts,
+                         nearest=nearest, checked=len(Q))
+
+
+# ---------------------------------------------------------------------------
+# When the scoop ends.
+
+def scoop_end_index(scene: Scene, q, tool: str = "spoon") -> int | None:
+    """Index of the configuration at which the scoop ends (the rule of the module docstring).
+
+    Parameters
+    ----------
+    scene : Scene
+        A sugar scene (its ``bowl`` landmark).
+    q : array_like, shape (K, 6)
+        Joint trajectory, radians.
+    tool : str
+        The held tool (the spoon).
+
+    Returns
+    -------
+    int or None
+        The first index, after the tip has been inside the bowl (below the rim and above the
+        base, within the rim's inner radius), at which the tip is :data:`LIFT_MARGIN` above
+        the rim and the tray is level within :data:`LEVEL_TOL`; None if the spoon never dips
+        or never comes out level.
+    """
+    Q = robot.as_batch(q)
+    bowl = scene.landmarks["bowl"]
+    R, o = bowl.rotation, bowl.position
+    frames = robot.fk(Q, tool).frames[:, -1]                     # tool-to-world (K, 4, 4)
+    tip = (robot.tool_points(Q, tool)[:, -1] - o) @ R            # tip_in_bowl (K, 3)
+    up_in_bowl = frames[:, :3, 2] @ R                             # tray normal in the bowl frame
+    rim_radius = float(BOWL.profile[int(np.argmax(BOWL.profile[:, 0])) + 1, 0])   # inner edge
+    inside = ((np.hypot(tip[:, 0], tip[:, 1]) < rim_radius) & (tip[:, 2] < BOWL.height)
+              & (tip[:, 2] > 0.0))                                # in the cavity, not under it
+    dipped = np.flatnonzero(inside)
+    if dipped.size == 0:
+        return None
+    out = (tip[:, 2] > BOWL.height + LIFT_MARGIN) & (up_in_bowl[:, 2] > np.cos(LEVEL_TOL))
+    after = np.flatnonzero(out & (np.arange(len(Q)) > dipped[0]))
+    return int(after[0]) if after.size else None
+
+
+def plan_slots(plan, dt: float) -> np.ndarray:
+    """The aligned slot at every sample of ``planning.timed_trajectory(plan, dt)``.
+
+    The timing is computed by :func:`dgmp.planning.timed_trajectory` itself: the slot index is
+    carried through it as an extra coordinate scaled far below any joint step (1e-9 per
+    slot), so it is interpolated exactly like the joints and never changes the timing.
+
+    Parameters
+    ----------
+    plan : dgmp.mcrrm.Plan
+        A solved plan (``q`` (K, 6), ``t`` (K,) slots).
+    dt : float
+        Seconds per slot.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        Fractional slot of each executed sample (M = length of the timed trajectory).
+    """
+    from dataclasses import replace
+
+    from dgmp.planning import timed_trajectory
+
+    scale = 1e-9
+    carried = replace(plan, q=np.column_stack([plan.q, scale * np.asarray(plan.t, float)]))
+    _, qs = timed_trajectory(carried, dt)
+    return qs[:, -1] / scale
+
+
+def phase_slots(model, demos) -> dict[str, tuple[int, int]]:
+    """The aligned slots at which each recorded phase of the demonstrations starts and ends.
+
+    The synthetic demonstrator (:mod:`dgmp.demos`) records the start and end time of each
+    part of a demonstration (``Demonstration.phases``: ``"dip"``, ``"scoop"``, ``"carry"``,
+    ``"pour"``, ...).  Demonstration i is at its own sample index s_i at such a time; the
+    model's alignment reads it at the first slot t where ``model.taus[i, t]`` reaches s_i.  The
+    median over the demonstrations is the phase's slot (aligned, they agree to a few slots).
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+        Learned from ``demos`` (``model.taus`` and ``model.demo_names``).
+    demos : sequence of Demonstration
+        The demonstrations, with phases.
+
+    Returns
+    -------
+    dict of str to (int, int)
+        Start and end slot of every phase that all matched demonstrations recorded; empty when
+        the model has no alignment or the demonstrations no phases (real recordings).
+    """
+    if model.taus is None:
+        return {}
+    by_name = {getattr(d, "name", ""): d for d in demos}
+    matched = [(i, by_name[n]) for i, n in enumerate(model.demo_names) if n in by_name]
+    if not matched:
+        return {}
+    names = set.intersection(*(set(getattr(d, "phases", {})) for _, d in matched))
+
+    def slot(i, d, time_s):
+        index = float(np.interp(time_s, d.t, np.arange(len(d.t))))
+        reached = np.flatnonzero(model.taus[i] >= index - 1e-9)
+        return int(reached[0]) if reached.size else model.T - 1
+
+    out = {}
+    for name in sorted(names):
+        ends = [[slot(i, d, d.phases[name][k]) for i, d in matched] for k in (0, 1)]
+        out[name] = (int(np.median(ends[0])), int(np.median(ends[1])))
+    return out
+
+
+def scoop_end_slot(model, demos) -> int | None:
+    """The aligned slot at which the demonstrations' scoop ends (end of the ``"scoop"`` phase).
+
+    See :func:`phase_slots`.
+
+    Returns
+    -------
+    int or None
+        None when the demonstrations recorded no scoop phase (real recordings carry no
+        phases): then use :func:`scoop_end_index` on the guiding path.
+    """
+    span = phase_slots(model, demos).get("scoop")
+    return None if span is None else span[1]
+
+
+def plan_load_time(plan, dt: float, slot: int | None) -> float:
+    """When a plan on the aligned time axis is given its sugar (rule of the module docstring).
+
+    Parameters
+    ----------
+    plan : dgmp.mcrrm.Plan
+        A solved plan.
+    dt : float
+        Seconds per slot (``model.dt``).
+    slot : int or None
+        The slot at which the scoop ends (:func:`scoop_end_slot`, or :func:`scoop_end_index`
+        of the guiding path); None: loaded from the start.
+
+    Returns
+    -------
+    float
+        Seconds into ``planning.timed_trajectory(plan, dt)``: the first sample whose slot has
+        reached ``slot``.
+    """
+    if slot is None:
+        return 0.0
+    slots = plan_slots(plan, dt)
+    reached = np.flatnonzero(slots >= slot - 1e-6)
+    i = int(reached[0]) if reached.size else len(slots) - 1
+    return float(dt * i)
+
+
+# ---------------------------------------------------------------------------
+# Evaluation.
+
+def evaluate(scene: Scene, t, q, tool: str | None = None, load_time: float | None = None,
+             grains: int = GRAINS, seed: int = 0, world=None) -> dict:
+    """Execute a timed trajectory in PyBullet and judge it (the paper's success, Sec. 4).
+
+    Parameters
+    ----------
+    scene : Scene
+    t : array_like, shape (K,)
+        Seconds, strictly increasing.
+    q : array_like, shape (K, 6)
+        Radians, within the joint limits.
+    tool : str, optional
+        Default the task's tool (the spoon for sugar).
+    load_time : float, optional
+        When the grains are put into the spoon, seconds (sugar only); default by
+        :func:`scoop_end_index` on this trajectory.
+    grains : int
+        Number of grains; 0 skips the grain simulation (a contact-only check: success then
+        means the spoon scooped and nothing was contacted, and the fractions are NaN).
+    seed : int
+        Seed of the grain simulation.
+    world : dgmp.sim.World, optional
+        A world of ``scene`` to reuse (built and closed here when omitted).
+
+    Returns
+    -------
+    dict
+        ``success`` (bool), ``spilled_fraction``, ``delivered_fraction``, ``in_spoon_fraction``
+        (fractions of the loaded grains; NaN when nothing was loaded or for cleaning),
+        ``min_clearance_m``, ``collided``, ``contacts`` (sorted object names), ``scooped``
+        (whether sugar was loaded), ``load_time`` (seconds or None), ``grains``,
+        ``failure`` (``""`` on success, else the first reason: ``"collision: <objects>"``,
+        ``"no scoop"``, ``"spilled"``, ``"not delivered"``), ``seconds`` (wall time).
+
+    Raises
+    ------
+    ValueError
+        For mismatched or malformed ``t`` and ``q``.
+    """
+    from dgmp import sim
+
+    clock = time.perf_counter()
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    if q.ndim != 2 or q.shape[1] != len(robot.JOINT_NAMES) or len(q) < 2:
+        raise ValueError(f"q: expected shape (K, 6) with K >= 2, got {q.shape}")
+    if t.shape != (len(q),) or not np.all(np.diff(t) > 0):
+        raise ValueError(f"t: expected {len(q)} strictly increasing times, got shape {t.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+        raise ValueError("t/q: contain NaN or infinite values")
+    if int(grains) != grains or grains < 0:
+        raise ValueError(f"grains: expected an integer >= 0, got {grains!r}")
+    own = world is None
+    world = sim.World(scene, tool) if own else world
+    try:
+        report = contact_report(world, t, q)
+        out = {"success": False, "spilled_fraction": float("nan"),
+               "delivered_fraction": float("nan"), "in_spoon_fraction": float("nan"),
+               "min_clearance_m": report.min_clearance, "collided": report.collided,
+               "contacts": sorted(report.contacts), "scooped": False, "load_time": None,
+               "grains": 0, "failure": ""}
+        if scene.task == "sugar":
+            if load_time is None:
+                k = scoop_end_index(scene, q, world.tool.name)
+                load_time = None if k is None else float(t[k])
+            if load_time is not None:
+                load_time = float(np.clip(load_time, t[0], t[-1]))
+                out.update(scooped=True, load_time=load_time, grains=int(grains))
+            if load_time is not None and grains > 0:
+                sugar = sim.simulate_sugar(world, t, q, load_time, n_grains=grains, seed=seed)
+                out.update(spilled_fraction=float(sugar.spilled_fraction),
+                           delivered_fraction=float(sugar.cup_fraction),
+                           in_spoon_fraction=float(sugar.spoon_fraction))
+        # Success, Sec. 4: sugar to the cup without spilling, and no contact.
+        if report.collided:
+            out["failure"] = "collision: " + ", ".join(sorted(report.contacts))
+        elif scene.task == "sugar" and not out["scooped"]:
+            out["failure"] = "no scoop"
+        elif scene.task == "sugar" and grains > 0 and not out["spilled_fraction"] <= SPILLED_MAX:
+            out["failure"] = "spilled"
+        elif scene.task == "sugar" and grains > 0 and not out["delivered_fraction"] >= DELIVERED_MIN:
+            out["failure"] = "not delivered"
+        out["success"] = out["failure"] == ""
+    finally:
+        if own:
+            world.close()
+    out["seconds"] = time.perf_counter() - clock
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Feasibility.
+
+def task_poses(scene: Scene) -> dict[str, list[list]]:
+    """The spoon poses the sugar task must reach, relative to the bowl and the cup.
+
+    Each pose is a list of tiers, each tier a list of alternative spoon poses ``(tip (3,),
+    heading, pitch, roll)`` for :func:`dgmp.tasks.spoon_targets` (radians, metres, world frame
+    of this scene); the pose is reachable when one alternative is, and the tiers are tried in
+    order (the first holds the usual poses, the second looser ones, tried only when the first
+    has none).  Headings run from -40 to 80 degrees (the handle pointing from straight ahead
+    to the robot's left, where the level spoon is held):
+
+    * ``dip``: tip 2.2 cm above the bowl's base, 1.2 cm past its axis along the handle,
+      pitched 35 degrees down (as :func:`dgmp.tasks.example_poses`); then 25 or 45 degrees,
+      the tip 1 cm off the axis either way;
+    * ``lift``: tip 2 cm above the bowl's rim over its centre or 2 cm nearer the robot, level;
+      then 3.5 cm above the rim (the demonstrations' lift), 1.5 cm off centre either way;
+    * ``approach``: tip 3 cm above the cup's rim over its centre, level; then 4 or 6 cm above
+      the rim, 1.5 cm off centre either way (the tip still over the cup's opening);
+    * ``pour``: tip 2.5 cm above the cup's rim, level handle, the tray rolled 70 degrees
+      either way (as :func:`dgmp.tasks.example_poses`); then rolled 80 or 90 degrees, 4 cm
+      above the rim, 1 cm off centre either way.
+    """
+    from dgmp.scene import CUP
+
+    bowl, cup = scene.landmarks["bowl"].position, scene.landmarks["cup"].position
+    deg = np.radians
+    wide = deg(np.arange(-40, 90, 10))
+    narrow = deg(np.arange(-40, 50, 10))
+    shifts = lambda d: [(0.0, 0.0), (d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d)]
+    return {
+        "dip": [
+            [(bowl + [0.012 * np.cos(h), 0.012 * np.sin(h), 0.022], h, deg(35), 0.0)
+             for h in narrow],
+            [(bowl + [dx, dy, 0.022], h, deg(p), 0.0) for p in (25, 45)
+             for dx, dy in shifts(0.01) for h in narrow]],
+        "lift": [
+            [(bowl + [dx, 0.0, BOWL.height + 0.02], h, 0.0, 0.0) for dx in (0.0, -0.02)
+             for h in wide],
+            [(bowl + [dx, dy, BOWL.height + 0.035], h, 0.0, 0.0) for dx, dy in shifts(0.015)
+             for h in wide]],
+        "approach": [
+            [(cup + [0.0, 0.0, CUP.height + 0.03], h, 0.0, 0.0) for h in wide],
+            [(cup + [dx, dy, CUP.height + z], h, 0.0, 0.0) for z in (0.04, 0.06)
+             for dx, dy in shifts(0.015) for h in wide]],
+        "pour": [
+            [(cup + [0.0, 0.0, CUP.height + 0.025], h, 0.0, r) for r in deg([70, -70])
+             for h in deg(np.arange(-20, 90, 10))],
+            [(cup + [dx, dy, CUP.height + 0.04], h, 0.0, r) for r in deg([80, -80, 90, -90])
+             for dx, dy in shifts(0.01) for h in deg(np.arange(-20, 90, 10))]],
+    }
+
+
+class _LevelCollision:
+    """``in_collision`` that also rejects a tilted tray (normal beyond ``tol`` from vertical)."""
+
+    def __init__(self, checker: Checker, tol: float):
+        self.checker, self.cos_tol = checker, float(np.cos(tol))
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        up = robot.fk(Q, self.checker.tool).frames[:, -1, :3, 2]
+        return self.checker.in_collision(Q) | (up[:, 2] < self.cos_tol)
+
+
+class _Edges:
+    """``edge_free`` of any ``in_collision``, checked every ``step`` radians (picklable)."""
+
+    def __init__(self, in_collision, step: float = CHECK_STEP):
+        self.in_collision, self.step = in_collision, float(step)
+
+    def __call__(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        A, B = robot.as_batch(A), robot.as_batch(B)
+        n = np.maximum(np.ceil(np.abs(B - A).max(axis=1) / self.step).astype(int), 1) + 1
+        e = np.repeat(np.arange(len(A)), n)
+        first = np.cumsum(n) - n
+        s = (np.arange(n.sum()) - first[e]) / (n[e] - 1)
+        hit = self.in_collision(A[e] + s[:, None] * (B - A)[e])
+        return ~np.logical_or.reduceat(hit, first)
+
+
+class _Unit:
+    """A constant cost of 1 (the connecting searches ignore cost)."""
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return np.ones(len(Q))
+
+
+def feasibility(scene: Scene, samples: int = FEASIBILITY_SAMPLES, seed: int = 0,
+                checker: Checker | None = None, ik_starts: int = 4) -> tuple[bool, str]:
+    """Whether the sugar task can be done at all in a scene, independently of the planners judged.
+
+    The criterion (the paper's "possible for the robot to successfully accomplish the task
+    given its kinematic constraints", made checkable):
+
+    1. the rest pose :data:`dgmp.robot.REST_Q`, where every execution starts and ends, is
+       collision-free;
+    2. each pose of :func:`task_poses` (dip into the bowl, lift out of it level, level above
+       the cup, tipped over the cup) has a collision-free inverse-kinematics solution
+       (:func:`dgmp.tasks.solve_free_ik`, clearance >= 3 mm, several starts);
+    3. a long-budget search connects them in order, rest -> dip -> lift -> approach -> pour ->
+       rest: RRT-Connect (:func:`dgmp.baselines.plan_rrt`) with ``samples`` samples per
+       segment, collision-checked every :data:`CHECK_STEP` rad by the fast checker; the carry
+       from lift to approach must keep the tray level (normal within :data:`LEVEL_TOL` of
+       vertical) at every checked configuration, or the sugar would spill.
+
+    No learned model is involved: the poses are defined by the task relative to the bowl and
+    the cup.  RRT-Connect is also a judged baseline, but here it only answers whether
+    level-carry paths exist (with a far larger budget per segment and the level constraint
+    the baseline does not know), not what an execution looks like.  The checker is
+    conservative by a millimetre or two, so a scene whose only passages are narrower than
+    that counts as infeasible.
+
+    Parameters
+    ----------
+    scene : Scene
+        A sugar scene.
+    samples : int
+        Budget of each RRT-Connect segment.
+    seed : int
+        Seed of the IK starts and the searches.
+    checker : Checker, optional
+        The scene's checker (built when omitted).
+    ik_starts : int
+        Random IK starts per pose.
+
+    Returns
+    -------
+    feasible : bool
+    reason : str
+        What failed (e.g. ``"no collision-free pour pose"``), or what was confirmed.
+    """
+    if scene.task != "sugar":
+        raise ValueError(f"scene.task: feasibility is defined for the sugar task, got {scene.task!r}")
+    checker = Checker(scene, "spoon") if checker is None else checker
+    rng = np.random.default_rng(seed)
+    if checker.in_collision(robot.REST_Q)[0]:
+        return False, "the rest pose is in collision"
+    poses = {"rest": robot.REST_Q}
+    for name, tiers in task_poses(scene).items():
+        for wanted in tiers:
+            targets, ups = zip(*(tasks.spoon_targets(*p) for p in wanted))
+            Q, ok, clearance = tasks.solve_free_ik(checker, np.array(targets), np.array(ups),
+                                                   rng=rng, starts=ik_starts, iters=150)
+            if ok.any():
+                poses[name] = Q[int(np.nanargmax(np.where(ok, clearance, np.nan)))]
+                break
+        else:
+            return False, f"no collision-free {name} pose"
+    free = _Edges(checker.in_collision)
+    level_coll = _LevelCollision(checker, LEVEL_TOL)
+    level = _Edges(level_coll)
+    segments = [("rest", "dip", checker.in_collision, free),
+                ("dip", "lift", checker.in_collision, free),
+                ("lift", "approach", level_coll, level),
+                ("approach", "pour", checker.in_collision, free),
+                ("pour", "rest", checker.in_collision, free)]
+    used = 0
+    for a, b, coll, edges in segments:
+        # RRT-Connect's default step for free motion; a tenth of a radian inside the thin
+        # level-tray region, where a long step would leave it.
+        d_max = 0.1 if coll is level_coll else None
+        problem = PlanningProblem(robot.LOWER, robot.UPPER, np.stack([poses[a], poses[b]]),
+                                  np.tile(np.eye(6), (2, 1, 1)), _Unit(), coll, edges)
+        bad = coll(problem.guide)
+        if bad.any():         # only the level constraint can do this (the poses are free)
+            return False, f"the {a if bad[0] else b} pose is not level enough for the carry"
+        result = plan_rrt(problem, RRTOptions(d_max=d_max, max_samples=samples), rng=rng)
+        used += result.samples
+        if not result.solved:
+            what = "a level carry" if a == "lift" else "a path"
+            return False, f"no {what} from {a} to {b} within {samples} samples"
+    return True, f"rest, dip, lift, approach and pour poses reachable and connected ({used} samples)"
