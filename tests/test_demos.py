@@ -230,7 +230,6 @@ def test_no_demonstration_collides_and_all_are_within_limits(sugar, cleaning):
 
 # --- generation: determinism and the committed data ----------------------------------------
 
-@pytest.mark.xfail(strict=False, reason="failing at the end of session 1 while the demonstrator/experiment work was unfinished; see the issue notes")
 def test_cli_regenerates_the_committed_files_byte_for_byte(tmp_path, capsys):
     """`dgmp demos --n 1` with the default seed rewrites demo_00 of the committed sets exactly."""
     for task in ("cleaning", "sugar"):
@@ -252,7 +251,6 @@ def test_generation_is_deterministic_per_seed():
     assert len(a.t) != len(c.t) or not np.array_equal(a.q, c.q)
 
 
-@pytest.mark.xfail(strict=False, reason="failing at the end of session 1 while the demonstrator/experiment work was unfinished; see the issue notes")
 @pytest.mark.slow
 def test_whole_committed_sets_regenerate(tmp_path):
     """generate() with the default seeds reproduces every committed file (about a minute and a half)."""
@@ -332,7 +330,6 @@ def test_a_demonstration_delivers_the_sugar(sugar):
     assert r.tracking_error < 0.03
 
 
-@pytest.mark.xfail(strict=False, reason="failing at the end of session 1 while the demonstrator/experiment work was unfinished; see the issue notes")
 def test_grains_stay_in_a_level_tray_and_spill_from_a_tipped_one(sugar):
     """Held level, or rolled 5 deg mid-carry, the tray keeps the sugar; rolled past 60 deg it spills."""
     d = sugar[1]

@@ -188,7 +188,6 @@ def test_scoop_end_slot_reads_the_recorded_phases_through_the_alignment():
 
 # --- the grain simulation's verdict ----------------------------------------------------------
 
-@pytest.mark.xfail(strict=False, reason="failing at the end of session 1 while the demonstrator/experiment work was unfinished; see the issue notes")
 def test_injected_spill_tilting_the_spoon_60_degrees_mid_carry(carry):
     """Rolling the full tray to 60 degrees mid-carry spills more than allowed; level spills none."""
     t, q = carry
