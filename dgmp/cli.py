@@ -135,8 +135,8 @@ def _experiment(args) -> int:
           f"{time.perf_counter() - start:.1f} s ({int(errors.sum())} rows with errors)",
           file=sys.stderr)
     for method, r in summary.iterrows():
-        print(f"  {method}: {r['successes']} of {r['feasible']} feasible cases succeeded",
-              file=sys.stderr)
+        print(f"  {method}: {int(r['successes'])} of {int(r['feasible'])} feasible cases "
+              f"succeeded", file=sys.stderr)
     return EXIT_OK
 
 
@@ -179,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--load-time", type=float, default=None,
                    help="seconds at which the sugar is put into the spoon (default: when the "
                         "spoon comes out of the bowl level after dipping into it)")
-    p.add_argument("--grains", type=int, default=40, help="sugar grains (default 40)")
+    p.add_argument("--grains", type=int, default=30, help="sugar grains (default 30)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_evaluate)
 
@@ -196,14 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=100_000, help="sample budget (default 100000)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--grains", type=int, default=40,
-                   help="sugar grains per execution (default 40; 0: contacts only)")
+    p.add_argument("--grains", type=int, default=30,
+                   help="sugar grains per execution (default 30; 0: contacts only)")
     p.add_argument("--feasibility-samples", type=int, default=20_000,
                    help="budget of each feasibility search segment (default 20000; 0 skips "
                         "the feasibility check)")
     p.add_argument("--converge-window", type=int, default=10_000,
-                   help="stop MC-RRM/PRM when the best cost fell by < 0.1%% over this many "
-                        "samples (default 10000; 0: always use the whole budget)")
+                   help="stop MC-RRM/PRM when the best cost fell by at most 1%% over this many "
+                        "samples (default 10000; 0: always use the whole --samples budget)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     source = p.add_mutually_exclusive_group()
     source.add_argument("--model", type=Path, help="model file from 'dgmp learn'")

@@ -219,7 +219,8 @@ RATE = 50.0
 ENCODER_NOISE = 0.002
 """Standard deviation of the joint-encoder noise added to every sample, radians."""
 DEFAULT_N = {"sugar": 7, "cleaning": 6}
-"""Demonstrations per task (the paper's counts, Sec. 4)."""
+"""Demonstrations per task (Sec. 4: "We conducted 7 kinesthetic demonstrations", "Six
+demonstrations were recorded" of the table cleaning)."""
 DEFAULT_SEED = {"sugar": 0, "cleaning": 0}
 """Seeds of the committed sets ``data/demos/sugar`` and ``data/demos/cleaning``."""
 MAX_TILT = np.radians(10.0)
@@ -489,6 +490,7 @@ def _sugar_draw(scene, checker, rng, rate):
     pitch = deg(rng.uniform(30.0, 36.0))
     dip_depth = rng.uniform(-0.002, 0.004)
     approach_height = rng.uniform(-0.008, 0.010)
+    # Unconstrained by the task (Sec. 4: the learner must find that only the level matters):
     carry_height = rng.uniform(0.070, 0.160)                 # the high-variance carrying height
     carry_offset = rng.uniform([-0.03, -0.015], [0.03, 0.015])   # and route
     cup_height = rng.uniform(-0.004, 0.010)
@@ -756,6 +758,7 @@ def demonstrate(task: str, scene, rng, name: str = "demo", attempts: int = ATTEM
         for _ in range(int(attempts)):
             try:
                 t, Q, phases = draw(scene, checker, rng, rate)
+                # Sec. 3: the encoders record the joint angles as a function of time, X_i^θ.
                 Q = Q + rng.normal(0.0, noise, Q.shape)
                 Q = np.round(np.clip(Q, robot.LOWER, robot.UPPER), 6)
                 t = np.round(t, 6)
@@ -764,6 +767,7 @@ def demonstrate(task: str, scene, rng, name: str = "demo", attempts: int = ATTEM
                 reason = str(exc)
                 continue
             phases = {k: (round(float(a), 6), round(float(b), 6)) for k, (a, b) in phases.items()}
+            # The landmark poses (R_ji, o_ji) sensed in this demonstration (Sec. 3.1).
             return Demonstration(t=t, q=Q, landmarks=dict(scene.landmarks), task=task, tool=tool,
                                  name=name, phases=phases)
     raise ValueError(f"scene: no valid {task} demonstration in {attempts} draws ({reason})")

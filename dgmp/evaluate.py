@@ -48,15 +48,14 @@ the end of the scoop.  Two rules give it:
 
 Thresholds
 ----------
-:data:`GRAINS` = 40 grains fill the spoon's tray with one layer (the grid of
-:func:`dgmp.sim.simulate_sugar` holds 40).  :data:`DELIVERED_MIN` = 0.8 and
-:data:`SPILLED_MAX` = 0.10 (fractions of the loaded grains): "transfers it to the cup" is read
-as most of the scoop arriving, and "without spilling" as at most one grain in ten outside cup,
-spoon and bowl.  Measured with the grain simulation: the demonstrations deliver 95-100% and
-spill 0-5% (a grain or two bouncing off the cup's rim), while a tray tipped 60 degrees in
-mid-carry loses 15-17% and one tipped past its walls most of its load; the threshold sits
-between them.  (A part-filled tray is more forgiving: with 30 grains a 60-degree tilt spills
-0-3 of them, since the grains slide into the corner that the 8 mm walls make with the floor.)
+:data:`GRAINS` = 30 grains make a heaped spoonful in the tray of the grain simulation (see
+:data:`dgmp.sim.GRAIN_RADIUS`).  :data:`DELIVERED_MIN` = 0.8 and :data:`SPILLED_MAX` = 0.10
+(fractions of the loaded grains): "transfers it to the cup" is read as most of the scoop
+arriving, and "without spilling" as at most one grain in ten (3 of 30) landing outside cup,
+spoon and bowl, so that a grain bouncing off the cup's rim does not decide a case while a real
+spill does.  Measured with the grain simulation: every committed demonstration delivers all 30
+grains and spills none, while the fixtures' level carry with the tray rolled to 60 degrees in
+mid-carry spills 7 to 10 of 30 (six seeds), far above the threshold.
 """
 
 from __future__ import annotations
@@ -94,8 +93,8 @@ LEVEL_TOL = np.radians(15.0)
 """A tray whose normal is within this angle of vertical is level, radians."""
 LIFT_MARGIN = 0.01
 """The scoop ends when the tip is this far above the bowl's rim (and the tray level), metres."""
-GRAINS = 40
-"""Sugar grains loaded into the spoon (a full layer of the tray)."""
+GRAINS = 30
+"""Sugar grains loaded into the spoon (a heaped spoonful, see :data:`dgmp.sim.GRAIN_RADIUS`)."""
 FEASIBILITY_SAMPLES = 20_000
 """Sample budget of each connecting search of :func:`feasibility`."""
 

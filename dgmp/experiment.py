@@ -51,10 +51,11 @@ COLUMNS = ("case", "method", "feasible", "success", "spilled_fraction", "min_cle
 """The columns of ``RESULTS.csv``, in order (DESIGN.md)."""
 METHODS = ("mcrrm", "mean", "rrt")
 """Methods compared by default: DGMP, the mean time-aligned trajectory, RRT (Sec. 4)."""
-CONVERGE_WINDOW = 10_000
-"""Default early stop of the anytime roadmap planners (MC-RRM, PRM) in an experiment: stop when
-the best cost has not fallen by 0.1% over this many samples (``MCRRMOptions.converge_window``);
-the budget stays the paper's 100,000 samples.  ``None`` runs every plan to the full budget."""
+CONVERGE_WINDOW = planning.CONVERGE_WINDOW
+"""Default early stop of the anytime roadmap planners (MC-RRM, PRM) in an experiment: the
+stopping rule of :mod:`dgmp.planning` (stop when the best cost fell by at most
+``planning.CONVERGE_RTOL`` over this many samples); the budget stays the paper's 100,000
+samples.  ``None`` runs every plan to the full budget (the paper's protocol)."""
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                  "BLIS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -190,7 +191,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             s = case_seed(seed, case_id, method)
             try:
                 options = ({"converge_window": converge_window}
-                           if method in ("mcrrm", "prm") and converge_window else {})
+                           if method in ("mcrrm", "prm") else {})
                 plan = planning.plan_problem(problem, method, samples=samples, seed=s, **options)
                 row.update(cost=float(plan.cost), plan_seconds=float(plan.seconds),
                            samples=int(plan.samples))

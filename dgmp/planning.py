@@ -45,10 +45,11 @@ Choices the paper leaves open
   fell by at most :data:`CONVERGE_RTOL` = 1% over the last :data:`CONVERGE_WINDOW` = 10,000
   samples (``mcrrm.has_converged``, tested at the Dijkstra runs: every 100 samples up to
   1,000, then ten times per decade). A plan is therefore never cut short within 10,000
-  samples of its first solution, and the stop always comes at least one window after the
-  cost last fell by more than 1% within a window. ``converge_window=None`` restores the
-  paper's fixed budget. Its effect on the sugar cases (cost at the stop against at 100,000
-  samples) is measured by ``python -m dgmp.bench plan`` (``stop_cost``, ``stop_samples``).
+  samples of its first solution. ``converge_window=None`` restores the paper's fixed
+  budget. Its effect (cost at the stop against at 100,000 samples) is measured by
+  ``python -m dgmp.bench plan`` (``stop_cost``, ``stop_samples``): the cost can still fall
+  late, when the roadmap finds a better way around the obstacle, and no window rule can
+  foresee that.
 """
 
 from __future__ import annotations

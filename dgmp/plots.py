@@ -987,18 +987,25 @@ def demo_paths_figure(demos, scene=None, point: int = -1) -> Figure:
         for z in (0.0, vessel.height):
             ax3.plot(c[0] + vessel.radius * np.cos(a), c[1] + vessel.radius * np.sin(a),
                      np.full_like(a, c[2] + z), color="0.35", lw=0.8)
+    allp = np.vstack([robot.tool_points(d.q, d.tool)[:, point] for d in demos])
+    lo = np.minimum(allp.min(axis=0), [0.0, y0 + 0.15, 0.0]) - 0.02
+    hi = np.maximum(allp.max(axis=0), [x1, 0.15, h + 0.1]) + 0.02
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")
     ax3.view_init(elev=28, azim=-135)
-    ax3.set_box_aspect((x1 - 0.0, 0.5, 0.3))
-    ax3.set_xlim(0.0, x1)
-    ax3.set_ylim(-0.3, 0.2)
-    ax3.set_zlim(0.0, 0.45)
+    ax3.set_xlim(lo[0], hi[0])
+    ax3.set_ylim(lo[1], hi[1])
+    ax3.set_zlim(lo[2], hi[2])
+    ax3.set_box_aspect(tuple(hi - lo))
+    page = xy(allp)                                                  # top view: show every path
+    ax2.set_xlim(min(ax2.get_xlim()[0], page[:, 0].min() - 0.02),
+                 max(ax2.get_xlim()[1], page[:, 0].max() + 0.02))
     ax3.legend(fontsize=7, loc="upper left")
     name = robot.TOOLS[demos[0].tool].point_names[point]
     ax3.set_title(f"{name} paths, 3-D", fontsize=10)
-    ax2.set_title(f"{name} paths from above (dashed: each demonstration's bowl)", fontsize=10)
+    bowls = " (dashed: each demonstration's bowl)" if "bowl" in demos[0].landmarks else ""
+    ax2.set_title(f"{name} paths from above{bowls}", fontsize=10)
     return fig
 
 
@@ -1084,7 +1091,7 @@ def grain_figure(result, title: str = "") -> Figure:
         for key, color in (("spoon", "#7f7f7f"), ("cup", "#d62728"), ("bowl", "#1f77b4"),
                            ("spilled", "#ff7f0e")):
             a.plot(h["t"], h[key], lw=1.4, color=color, label=f"in the {key}" if key != "spilled"
-                   else "spilled")
+                   else "elsewhere (falling or spilled)")
         a.axvline(result.load_time, color="k", lw=0.8, ls=":")
         a.annotate("grains loaded", (result.load_time, result.n_grains), fontsize=8,
                    xytext=(4, -12), textcoords="offset points")

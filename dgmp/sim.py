@@ -22,7 +22,11 @@ Generated files (URDF, OBJ meshes) go to a cache directory (environment
 variable ``DGMP_CACHE``, default ``~/.cache/dgmp``), named by a hash of their
 content and written atomically, so parallel processes can share it.
 
-For the grain simulation of later steps: the body ids are attributes
+:func:`simulate_sugar` executes a trajectory under position control with simulated sugar grains
+in the spoon and counts where they end up (in the cup, in the spoon, back in the bowl, spilled);
+it is what judges spills.
+
+For the grain simulation: the body ids are attributes
 (``robot``, ``table``, ``chair``, ``floor``, ``bowl``, ``cup``,
 ``obstacles``), :attr:`World.joint_indices` are the PyBullet indices of the
 six planned joints, :meth:`World.set_q` teleports them and ``client`` is the

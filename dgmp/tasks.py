@@ -305,7 +305,7 @@ SUGAR_CASE_SEED = 2024
 """Seed of the committed case set ``data/cases/sugar.json``."""
 CASE_GAP = 0.01
 """Smallest gap between the footprints of bowl, cup and obstacle, and to the table edges, metres."""
-SUGAR_BLOCKING_SPOTS = {"jar": (0.305, -0.018), "canister": (0.259, 0.005)}
+SUGAR_BLOCKING_SPOTS = {"jar": (0.284, -0.008), "canister": (0.259, 0.0)}
 """Where each preset obstacle blocks the demonstrated carry in the nominal scene (x, y), metres.
 
 Made by ``dgmp.experiment.blocking_spots(model, demos)`` from the demonstrations in
@@ -755,6 +755,7 @@ def sample_sugar_scene(rng, radius: float = SUGAR_BOWL_RADIUS, gap: float = CASE
     """
     base = nominal_scene("sugar")
     for _ in range(max_draws):
+        # Sec. 4: "We varied the placement of the sugar bowl randomly within a 5 inch radius".
         r = radius * np.sqrt(rng.uniform())                    # uniform over the disc's area
         a = rng.uniform(0.0, 2.0 * np.pi)
         xy = np.round(NOMINAL_BOWL.position[:2] + r * np.array([np.cos(a), np.sin(a)]), 4)

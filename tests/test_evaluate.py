@@ -189,7 +189,7 @@ def test_scoop_end_slot_reads_the_recorded_phases_through_the_alignment():
 # --- the grain simulation's verdict ----------------------------------------------------------
 
 def test_injected_spill_tilting_the_spoon_60_degrees_mid_carry(carry):
-    """Rolling the full tray to 60 degrees mid-carry spills more than allowed; level spills none."""
+    """Rolling the tray to 60 degrees mid-carry spills more than allowed; held level it spills none."""
     t, q = carry
     scene = tasks.nominal_scene("sugar")
     tilted_q = q.copy()
