@@ -6,11 +6,14 @@
    ``data/`` linked beside them and a local copy of MathJax, so that executed notebooks and the
    figures they write never touch the committed tree and formulas render without a network;
 2. execute each notebook listed in ``_toc.yml`` with papermill (kernel ``python3``, cwd the
-   staged ``notebooks/``, a per-cell timeout), attempting all of them and printing the traceback
-   of every failure;
+   staged ``notebooks/``, a per-cell timeout), in the order of the table of contents but the
+   results page last (it reads what the chapters recorded), attempting all of them and printing
+   the traceback of every failure;
 3. write ``_build/src/book/status.json`` (execution time per chapter, package versions);
 4. ``jupyter-book build`` with warnings as errors into ``_build/html``;
-5. check that every chapter has its page and that no page shows a Python traceback.
+5. check that every page of the table of contents exists, that the pages of the paper's
+   figures show them (:data:`FIGURE_PAGES`), that the results page has its table and that no
+   page shows a Python traceback (:func:`check_html`).
 
 The exit status is 0 only when every step succeeded.
 """
@@ -34,6 +37,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 STATUS_PACKAGES = ("numpy", "scipy", "pybullet", "pandas", "matplotlib", "trimesh",
                    "papermill", "jupyter-book")
+RESULTS_PAGE = "notebooks/results"
+"""The results page: executed after every other notebook, checked for its table."""
+FIGURE_PAGES = {
+    "notebooks/03_learning": ("fig3",),
+    "notebooks/05_mcrrm": ("fig4", "fig5"),
+    "notebooks/06_sugar_experiment": ("fig8",),
+    "notebooks/07_table_cleaning": ("fig9",),
+}
+"""The paper's figures each page must show: myst-nb figure names (``mystnb.figure.name``) of
+cells whose output is the figure, alternatives separated by ``|``. A page not in the table of
+contents is skipped."""
 
 
 def toc_files(root: Path = ROOT) -> list[str]:
@@ -60,6 +74,11 @@ def notebooks(root: Path = ROOT) -> list[str]:
     return [f for f in toc_files(root) if (root / f"{f}.ipynb").exists()]
 
 
+def execution_order(names: list[str]) -> list[str]:
+    """``names`` in their order, with :data:`RESULTS_PAGE` (if present) moved to the end."""
+    return [n for n in names if n != RESULTS_PAGE] + [n for n in names if n == RESULTS_PAGE]
+
+
 def stage(dest: Path, root: Path = ROOT) -> None:
     """Copy the book sources into ``dest`` and link ``data/`` there; clean earlier staging."""
     if dest.exists():
@@ -67,7 +86,7 @@ def stage(dest: Path, root: Path = ROOT) -> None:
     dest.mkdir(parents=True)
     for name in ("_config.yml", "_toc.yml"):
         shutil.copy2(root / name, dest / name)
-    shutil.copytree(root / "book", dest / "book", ignore=shutil.ignore_patterns("figures"))
+    shutil.copytree(root / "book", dest / "book", ignore=shutil.ignore_patterns("figures", "results"))
     (dest / "notebooks").mkdir()
     (dest / "book" / "figures").mkdir()   # the notebooks write every figure anew
     (dest / "data").symlink_to(root / "data", target_is_directory=True)
@@ -160,12 +179,36 @@ def build_html(dest: Path, root: Path = ROOT) -> int:
     return subprocess.call(cmd)
 
 
-def check_html(html: Path, names: list[str]) -> list[str]:
+def figure_has_image(text: str, name: str) -> bool:
+    """Whether the HTML ``text`` has a ``<figure id=name>`` that holds an ``<img>``.
+
+    ``name`` may list alternatives separated by ``|`` (any one suffices).
+    """
+    ids = "|".join(re.escape(n) for n in name.split("|"))
+    for m in re.finditer(rf'<figure[^>]*\sid="(?:{ids})"[^>]*>(.*?)</figure>', text, re.S):
+        if re.search(r"<img[^>]*\ssrc=\"[^\"]+\"", m.group(1)):
+            return True
+    return False
+
+
+def check_html(html: Path, names: list[str], figure_pages: dict | None = None) -> list[str]:
     """Return the problems found in the built HTML.
 
     A problem is a chapter without its page, a page that shows a Python traceback or an error
-    output cell, or an ``<img>`` whose source is neither an embedded image nor a non-empty file.
+    output cell, an ``<img>`` whose source is neither an embedded image nor a non-empty file, a
+    page of :data:`FIGURE_PAGES` (when in ``names``) without one of its figures as an image, or
+    a results page (when in ``names``) without its table.
+
+    Parameters
+    ----------
+    html : Path
+        The built book, ``_build/html``.
+    names : list of str
+        The pages of the table of contents, without suffix (:func:`toc_files`).
+    figure_pages : dict, optional
+        ``{page: (figure name, ...)}``; default :data:`FIGURE_PAGES`.
     """
+    figure_pages = FIGURE_PAGES if figure_pages is None else figure_pages
     problems = []
     if not (html / "index.html").exists():
         problems.append("index.html is missing")
@@ -185,6 +228,12 @@ def check_html(html: Path, names: list[str]) -> list[str]:
             target = (page.parent / src.split("#")[0].split("?")[0]).resolve()
             if not target.is_file() or target.stat().st_size == 0:
                 problems.append(f"{name}.html: image {src} does not load")
+        for fig in figure_pages.get(name, ()):
+            if not figure_has_image(text, fig):
+                problems.append(f"{name}.html: figure '{fig}' is missing or has no image")
+        if name == RESULTS_PAGE and not re.search(
+                r"<table.*?<th[^>]*>\s*replication\s*</th>.*?</table>", text, re.S):
+            problems.append(f"{name}.html has no results table (no 'replication' column)")
     return problems
 
 
@@ -238,11 +287,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.screenshots:
         html = ROOT / "_build" / "html"
         problems = []
-        for page in ("book/intro", "book/results"):
+        listed = toc_files()
+        for page in ("book/intro", RESULTS_PAGE):
             if (html / f"{page}.html").exists():
                 shot = ROOT / "_build" / "screenshots" / f"{page.replace('/', '_')}.png"
                 problems += screenshot(html / f"{page}.html", shot)
                 print(f"[book] screenshot {shot}")
+            elif page in listed:
+                problems.append(f"{page}.html is missing (build the book first)")
         for p in problems:
             print(f"[book] {p}", file=sys.stderr)
         return 1 if problems else 0
@@ -251,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     dest = out / "src"
     stage(dest)
     names = notebooks()
-    todo = names if not args.only else [n for n in names if n in args.only]
+    todo = execution_order(names if not args.only else [n for n in names if n in args.only])
     results = execute(todo, dest, bool(args.quick), args.timeout)
     write_status(results, dest, bool(args.quick))
     failed = [n for n, r in results.items() if not r["ok"]]
