@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # QUICK=1 runs every notebook with its small-budget parameters (local previews only).
 QUICK ?= 0
-NB_TIMEOUT ?= 1800
+NB_TIMEOUT ?= 5400
 # One BLAS thread per process: on 2 shared cores, threaded BLAS in small matrix products
 # (weighted DTW, batched kinematics) is several times slower, and experiments run in parallel.
 export OPENBLAS_NUM_THREADS ?= 1

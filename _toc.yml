@@ -1,4 +1,6 @@
 # Table of contents: prose pages live in book/, executable chapters in notebooks/.
+# `make book` executes the notebooks in this order, except notebooks/results, which runs last
+# (it reads the figures the chapters recorded).
 format: jb-book
 root: book/intro
 parts:
@@ -9,7 +11,15 @@ parts:
       - file: notebooks/03_learning
       - file: notebooks/04_guiding_path
       - file: notebooks/05_mcrrm
+      - file: notebooks/06_sugar_experiment
+      - file: notebooks/07_table_cleaning
+      - file: notebooks/08_beyond
+      - file: notebooks/09_time_monotone
+  - caption: Results
+    chapters:
+      - file: notebooks/results
   - caption: Back matter
     chapters:
+      - file: book/reproducing
       - file: notebooks/00_environment
       - file: book/references

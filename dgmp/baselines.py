@@ -82,15 +82,27 @@ class RRTOptions:
         Budget of uniform samples.
     max_seconds : float, optional
         Wall-clock cap.
+    via : tuple of int
+        Slots of the guiding path to pass through, in increasing order, between the start
+        (slot 0) and the goal (slot T - 1): the task's key poses (e.g. the spoon in the bowl,
+        over the cup), so that RRT knows *where* the task goes but not *how* (no cost, no
+        constraint). A via guide point in collision is replaced by the nearest free guide
+        point in time. Each leg is an RRT-Connect with the whole ``max_samples`` budget, timed
+        from its first slot to its last. Empty: one RRT-Connect from start to goal.
     """
 
     d_max: float | None = None
     max_samples: int = 100_000
     max_seconds: float | None = None
+    via: tuple = ()
 
     def __post_init__(self):
         if self.d_max is not None and not self.d_max > 0:
             raise ValueError(f"d_max: must be > 0, got {self.d_max}")
+        via = tuple(self.via)
+        if any(int(v) != v for v in via) or list(via) != sorted(set(via)):
+            raise ValueError(f"via: expected increasing integer slots, got {self.via!r}")
+        object.__setattr__(self, "via", tuple(int(v) for v in via))
         if int(self.max_samples) != self.max_samples or self.max_samples < 0:
             raise ValueError(f"max_samples: must be an integer >= 0, got {self.max_samples}")
         if self.max_seconds is not None and not self.max_seconds > 0:
@@ -170,33 +182,11 @@ def arc_length_times(X: np.ndarray, T: int) -> np.ndarray:
     return np.rint((T - 1) * frac).astype(np.int64)
 
 
-def plan_rrt(problem: PlanningProblem, options: RRTOptions = RRTOptions(),
-             rng: np.random.Generator | int | None = None) -> Plan:
-    """RRT-Connect from ``guide[0]`` to ``guide[-1]``, no task cost, then time-parameterised.
-
-    Parameters
-    ----------
-    problem : PlanningProblem
-    options : RRTOptions
-    rng : numpy.random.Generator or int or None
-
-    Returns
-    -------
-    Plan
-        method "rrt"; the cost is the learned cost of the executed trajectory (for comparison
-        only, RRT ignores it); "no_solution" when the budget runs out.
-
-    Raises
-    ------
-    ValueError
-        When the start or the goal is in collision.
-    """
-    clock = perf_counter()
-    rng = np.random.default_rng(rng)
-    check_endpoints(problem)
-    o = options
+def _connect(problem: PlanningProblem, x0: np.ndarray, x1: np.ndarray, o: RRTOptions, rng,
+             clock: float):
+    """RRT-Connect from x0 to x1: (path (m, D) or None, samples, nodes (n, D), edges (e, 2))."""
     d_max = default_d_max(problem) if o.d_max is None else float(o.d_max)
-    trees = [_Tree(problem.guide[0]), _Tree(problem.guide[-1])]
+    trees = [_Tree(x0), _Tree(x1)]
     a = 0  # the tree that extends this round
     samples = 0
     path = None
@@ -222,17 +212,92 @@ def plan_rrt(problem: PlanningProblem, options: RRTOptions = RRTOptions(),
     par = np.concatenate([trees[0].parent.view(), np.where(par1 >= 0, par1 + n0, -1)])
     child = np.flatnonzero(par >= 0)
     edges = np.stack([par[child], child], axis=1)
+    return path, samples, nodes, edges
+
+
+def _free_slot(problem: PlanningProblem, slot: int) -> int:
+    """The guide slot nearest in time to ``slot`` whose guide point is collision-free."""
+    free = ~np.asarray(checked_in_collision(problem, problem.guide), dtype=bool)
+    if not free.any():
+        raise ValueError("via: every guide point is in collision")
+    ok = np.flatnonzero(free)
+    return int(ok[np.argmin(np.abs(ok - slot))])
+
+
+def plan_rrt(problem: PlanningProblem, options: RRTOptions = RRTOptions(),
+             rng: np.random.Generator | int | None = None) -> Plan:
+    """RRT-Connect from ``guide[0]`` to ``guide[-1]`` (through ``options.via``), no task cost.
+
+    Each leg is timed by C-space arc length over its slots (:func:`arc_length_times`).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    options : RRTOptions
+    rng : numpy.random.Generator or int or None
+
+    Returns
+    -------
+    Plan
+        method "rrt"; the cost is the learned cost of the executed trajectory (for comparison
+        only, RRT ignores it); "no_solution" when the budget runs out.
+
+    Raises
+    ------
+    ValueError
+        When the start or the goal is in collision.
+    """
+    clock = perf_counter()
+    rng = np.random.default_rng(rng)
+    check_endpoints(problem)
+    o = options
+    if o.via:
+        return _plan_rrt_via(problem, o, rng, clock)
+    path, samples, nodes, edges = _connect(problem, problem.guide[0], problem.guide[-1], o, rng,
+                                           clock)
+    if path is not None:
+        path = path[_drop_collinear(path)]
+        path = expand_path(path, arc_length_times(path, problem.T))
+    return _rrt_result(problem, path, samples, nodes, edges, clock)
+
+
+def _rrt_result(problem: PlanningProblem, path, samples: int, nodes, edges, clock: float) -> Plan:
+    """The Plan of an RRT run: ``path`` = (q, t) executed, or None when none was found."""
     common = dict(samples=samples, method="rrt", nodes=nodes, edges=edges,
                   component=np.full(len(nodes), -1), sample_points=np.zeros((0, problem.dim)))
     if path is None:
         return Plan(q=np.zeros((0, problem.dim)), t=np.zeros(0, dtype=np.int64), cost=np.inf,
                     status="no_solution", history=[], seconds=perf_counter() - clock, **common)
-    path = path[_drop_collinear(path)]
-    q, t = expand_path(path, arc_length_times(path, problem.T))
+    q, t = path
     cost = trajectory_cost(problem, q, t)
     seconds = perf_counter() - clock
     return Plan(q=q, t=t, cost=cost, status="solved", history=[(samples, cost, seconds)],
                 seconds=seconds, **common)
+
+
+def _plan_rrt_via(problem: PlanningProblem, o: RRTOptions, rng, clock) -> Plan:
+    """RRT-Connect leg by leg through the via slots (see :class:`RRTOptions`)."""
+    if o.via[0] <= 0 or o.via[-1] >= problem.T - 1:
+        raise ValueError(f"via: slots must lie strictly between 0 and {problem.T - 1}, "
+                         f"got {o.via}")
+    slots = [0] + sorted({_free_slot(problem, v) for v in o.via} - {0, problem.T - 1}) \
+        + [problem.T - 1]
+    qs, ts, nodes, edges, samples = [], [], [], [], 0
+    for a, b in zip(slots[:-1], slots[1:]):
+        path, n, leg_nodes, leg_edges = _connect(problem, problem.guide[a], problem.guide[b], o,
+                                                 rng, clock)
+        samples += n
+        edges.append(leg_edges + sum(len(x) for x in nodes))
+        nodes.append(leg_nodes)
+        if path is None:
+            qs = None
+            break
+        path = path[_drop_collinear(path)]
+        q, t = expand_path(path, a + arc_length_times(path, b - a + 1))
+        qs.append(q if not ts else q[1:])
+        ts.append(t if len(ts) == 0 else t[1:])
+    path = None if qs is None else (np.vstack(qs), np.concatenate(ts))
+    return _rrt_result(problem, path, samples, np.vstack(nodes), np.vstack(edges), clock)
 
 
 # --------------------------------------------------------------------------------------------
@@ -255,7 +320,7 @@ class PRMOptions:
     max_seconds : float, optional
     dijkstra_every : int
         Dijkstra schedule, as for MC-RRM (``mcrrm.dijkstra_schedule``).
-    converge_window, converge_rtol : int or None, float
+    converge_window, converge_rtol, converge_below : int or None, float, float or None
         Early stop, as for MC-RRM.
     batch_max : int
         Samples per iteration (the PRM's samples are independent, so batches change nothing
@@ -276,6 +341,7 @@ class PRMOptions:
     dijkstra_every: int = 100
     converge_window: int | None = None
     converge_rtol: float = 1e-3
+    converge_below: float | None = None
     batch_max: int = 64
     snapshots: tuple = ()
     lazy: bool = True

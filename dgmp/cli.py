@@ -5,7 +5,8 @@ Commands follow the method's data flow::
     dgmp demos  --task {sugar,cleaning} --out DIR [--n N] [--seed S]
     dgmp learn  --demos DIR --out MODEL.npz
     dgmp plan   --model MODEL.npz --scene SCENE.json --out PLAN.csv
-                [--method {mcrrm,prm,rrt,mean}] [--samples N] [--seed S]
+                [--method {mcrrm,prm,rrt,mean,ompl-rrtstar,...}] [--samples N] [--seconds S]
+                [--seed S]
     dgmp evaluate --scene SCENE.json --plan PLAN.csv     # prints one JSON object
     dgmp experiment --task sugar --cases CASES.json --out RESULTS.csv [--methods ...]
                 [--samples N] [--jobs J] [--model MODEL.npz | --demos DIR]
@@ -70,13 +71,21 @@ def _plan(args) -> int:
     m = model.TaskModel.load(args.model)
     sc = scene.read_scene(args.scene)
     start = time.perf_counter()
-    p = planning.plan(m, sc, method=args.method, samples=args.samples, seed=args.seed)
+    if args.method == "dmp":           # DMPs with obstacle avoidance, learned from the demos
+        from dgmp import demos, dmp
+
+        ds = demos.load_demonstrations(args.demos if args.demos is not None
+                                       else _default_demos())
+        p = dmp.plan_dmp(m, sc, ds)
+    else:
+        p = planning.plan(m, sc, method=args.method, samples=args.samples, seed=args.seed,
+                          seconds=args.seconds)
     seconds = time.perf_counter() - start
     if not p.solved:
         print(f"{args.method}: no plan found within {args.samples} samples ({p.status}); "
               f"{args.out} not written", file=sys.stderr)
         return EXIT_FAILED
-    t, q = planning.timed_trajectory(p, m.dt)
+    t, q = planning.timed_trajectory(p, m.dt, tool=m.tool)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     planning.write_plan_csv(args.out, t, q)
     print(f"wrote {args.out}: {args.method} cost {p.cost:.4g}, {len(t)} steps, "
@@ -110,7 +119,7 @@ def _experiment(args) -> int:
     from dgmp import demos, evaluate, experiment, model, tasks
 
     cases = tasks.read_cases(args.cases, task=args.task)
-    scoop_slot = None
+    scoop_slot, ds = None, None
     if args.model is not None:
         m = model.TaskModel.load(args.model)
     else:
@@ -123,7 +132,8 @@ def _experiment(args) -> int:
     df = experiment.run(cases, m, methods=args.methods, samples=args.samples, seed=args.seed,
                         jobs=args.jobs, progress=not args.quiet, grains=args.grains,
                         feasibility_samples=args.feasibility_samples,
-                        converge_window=args.converge_window or None, scoop_slot=scoop_slot)
+                        converge_window=args.converge_window or None, scoop_slot=scoop_slot,
+                        demos=ds)
     errors = df["status"].str.startswith("error")
     if errors.all():
         print(f"every run failed ({df['status'].iloc[0]}); {args.out} not written",
@@ -164,8 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, required=True, help="model file from 'dgmp learn'")
     p.add_argument("--scene", type=Path, required=True, help="scene JSON file")
     p.add_argument("--out", type=Path, required=True, help="plan CSV to write")
-    p.add_argument("--method", choices=("mcrrm", "prm", "rrt", "mean"), default="mcrrm")
+    p.add_argument("--method", choices=("mcrrm", "prm", "rrt", "mean", "ompl-rrtstar",
+                                        "ompl-informedrrtstar", "ompl-sorrtstar",
+                                        "ompl-bitstar", "ompl-prmstar", "dmp"),
+                   default="mcrrm")
+    p.add_argument("--demos", type=Path, default=None,
+                   help="--method dmp: the demonstrations the model was learned from "
+                        "(default data/demos/sugar of this repository)")
     p.add_argument("--samples", type=int, default=100_000, help="sample budget (default 100000)")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="wall-clock cap; the budget of the ompl-* planners (default 5)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_plan)
 
@@ -191,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=("sugar",), default="sugar")
     p.add_argument("--cases", type=Path, required=True, help="case-set JSON file")
     p.add_argument("--out", type=Path, required=True, help="results CSV to write")
-    p.add_argument("--methods", nargs="+", choices=("mcrrm", "prm", "rrt", "mean"),
+    p.add_argument("--methods", nargs="+", choices=("mcrrm", "prm", "rrt", "mean", "dmp"),
                    default=["mcrrm", "mean", "rrt"])
     p.add_argument("--samples", type=int, default=100_000, help="sample budget (default 100000)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")

@@ -389,6 +389,14 @@ class Checker:
         Spacing of the precomputed distance grids, metres.
     hip_samples : int
         Number of hip angles of the torso-group clearance table.
+    towel_depth : float, optional
+        The towel-table rule (table cleaning; only for a tool that touches the table, the
+        towel).  ``None`` (default): the towel is not checked against the table at all, as in
+        :mod:`dgmp.sim`.  A depth d >= 0, metres: the towel may rest on the table top and be
+        pressed into it by up to d, and a configuration whose towel sphere reaches more than d
+        below the top (over the slab) is in collision; the arm and hand are checked against the
+        table as always.  Implemented as the slab with its top lowered by d + margin + the
+        covering spheres' overshoot, checked against the tool's spheres.
 
     Notes
     -----
@@ -397,13 +405,24 @@ class Checker:
     """
 
     def __init__(self, scene: Scene, tool: str | None = None, margin: float = 1e-3,
-                 overshoot: float = 1e-3, grid_step: float = 0.01, hip_samples: int = 2048):
+                 overshoot: float = 1e-3, grid_step: float = 0.01, hip_samples: int = 2048,
+                 towel_depth: float | None = None):
         self.scene = scene
         self.tool = robot.get_tool(TASK_TOOL[scene.task] if tool is None else tool)
         self.margin = float(margin)
         self.overshoot = float(overshoot)
         spheres = robot.collision_spheres(self.tool, overshoot)
         env = robot.env_links(self.tool)
+        self.towel_depth = None if towel_depth is None else float(towel_depth)
+        self.towel_prims = []            # the lowered slab of the towel-table rule
+        if self.towel_depth is not None:
+            if not self.tool.touches_table:
+                raise ValueError(f"towel_depth: only for a tool that touches the table, "
+                                 f"not {self.tool.name!r}")
+            if not (np.isfinite(self.towel_depth) and self.towel_depth >= 0):
+                raise ValueError(f"towel_depth: expected a finite number >= 0, got {towel_depth!r}")
+            extra = float(np.max(spheres["tool"][1]) - min(s.radius for s in self.tool.shapes))
+            self.towel_prims = [_pressed_slab(scene.table, self.towel_depth + self.margin + extra)]
 
         # Scene primitives (world frame).
         chair = scene.landmarks.get("chair")
@@ -456,6 +475,8 @@ class Checker:
                 tests.append(_Test("torso", grid=torso_grid))
             if link == "tool":
                 tests.append(_Test("RBicep", prims=bicep_prim))
+                if self.towel_prims:
+                    tests.append(_Test("world", prims=self.towel_prims))
             for chunk in _split(centers, 0.03):
                 mid, rad = _bounding(centers[chunk], radii[chunk])
                 self.groups.append({"link": link, "centers": centers[chunk], "radii": radii[chunk],
@@ -624,6 +645,9 @@ class Checker:
                 ok = env["table"] if prim.name == "table" else env["other"]
                 if link in ok:
                     best = np.minimum(best, (prim.sd(P) - radii).min(axis=1))
+            if link == "tool":
+                for prim in self.towel_prims:
+                    best = np.minimum(best, (prim.sd(P) - radii).min(axis=1))
             for a, b in robot.SELF_PAIRS:
                 if a != link:
                     continue
@@ -654,3 +678,13 @@ def _obstacle_primitive(ob) -> Primitive:
     normals = hull.face_normals @ R.T
     offsets = np.einsum("fi,fi->f", hull.triangles[:, 0] @ R.T + c, normals)
     return Primitive("hull", "world", ob.name, normals=normals, offsets=offsets)
+
+
+def _pressed_slab(table, lower: float) -> Primitive:
+    """The table slab with its top lowered by ``lower`` metres (the towel-table rule of Checker)."""
+    (center, half) = table.boxes()[0]
+    if not lower < 2 * half[2]:
+        raise ValueError(f"towel_depth: {lower:.4f} m is not less than the slab's thickness "
+                         f"{2 * half[2]:.4f} m")
+    return Primitive("box", "world", "table", center=center - [0.0, 0.0, lower / 2],
+                     half=half - [0.0, 0.0, lower / 2], rot=np.eye(3))

@@ -367,6 +367,28 @@ def phase_slots(model, demos) -> dict[str, tuple[int, int]]:
     return out
 
 
+def key_slots(model, demos) -> tuple[int, ...]:
+    """The task's key moments on the aligned axis: where each recorded phase ends.
+
+    For the sugar task: the spoon down in the bowl (end of the dip), lifted level (end of the
+    scoop), over the cup (end of the carry), tipped (end of the pour) and back upright (end of
+    the unroll). They are the via points of the RRT baseline (``RRTOptions.via``): RRT is told
+    where the task goes, but not how.
+
+    Parameters
+    ----------
+    model : dgmp.model.TaskModel
+    demos : sequence of Demonstration
+
+    Returns
+    -------
+    tuple of int
+        Increasing slots strictly between 0 and T - 1 (empty without recorded phases).
+    """
+    ends = {b for _, b in phase_slots(model, demos).values()}
+    return tuple(sorted(s for s in ends if 0 < s < model.T - 1))
+
+
 def scoop_end_slot(model, demos) -> int | None:
     """The aligned slot at which the demonstrations' scoop ends (end of the ``"scoop"`` phase).
 
@@ -382,7 +404,7 @@ def scoop_end_slot(model, demos) -> int | None:
     return None if span is None else span[1]
 
 
-def plan_load_time(plan, dt: float, slot: int | None) -> float:
+def plan_load_time(plan, dt: float, slot: int | None, tool: str | None = None) -> float:
     """When a plan on the aligned time axis is given its sugar (rule of the module docstring).
 
     Parameters
@@ -394,19 +416,26 @@ def plan_load_time(plan, dt: float, slot: int | None) -> float:
     slot : int or None
         The slot at which the scoop ends (:func:`scoop_end_slot`, or :func:`scoop_end_index`
         of the guiding path); None: loaded from the start.
+    tool : str, optional
+        As for ``planning.timed_trajectory`` (its acceleration limit changes the times).
 
     Returns
     -------
     float
-        Seconds into ``planning.timed_trajectory(plan, dt)``: the first sample whose slot has
-        reached ``slot``.
+        Seconds into ``planning.timed_trajectory(plan, dt, tool=tool)``: the first sample
+        whose slot has reached ``slot``.
     """
     if slot is None:
         return 0.0
-    slots = plan_slots(plan, dt)
+    from dgmp.planning import timed_trajectory
+
+    slots = plan_slots(plan, dt)      # per sample; retiming keeps the samples, not the times
     reached = np.flatnonzero(slots >= slot - 1e-6)
     i = int(reached[0]) if reached.size else len(slots) - 1
-    return float(dt * i)
+    if tool is None:
+        return float(dt * i)
+    t, _ = timed_trajectory(plan, dt, tool=tool)
+    return float(t[i])
 
 
 # ---------------------------------------------------------------------------
@@ -675,3 +704,106 @@ def feasibility(scene: Scene, samples: int = FEASIBILITY_SAMPLES, seed: int = 0,
             what = "a level carry" if a == "lift" else "a path"
             return False, f"no {what} from {a} to {b} within {samples} samples"
     return True, f"rest, dip, lift, approach and pour poses reachable and connected ({used} samples)"
+
+
+# --- how a plan passes the obstacles (Figure 8) ----------------------------------------------
+
+def obstacle_footprint(obstacle, n: int = 64) -> np.ndarray:
+    """The obstacle's outline seen from above, as a polygon.
+
+    Parameters
+    ----------
+    obstacle : dgmp.scene.Obstacle
+    n : int
+        Vertices of a circular outline.
+
+    Returns
+    -------
+    ndarray, shape (M, 2)
+        World (x, y) of the convex outline, metres (counter-clockwise).
+    """
+    from scipy.spatial import ConvexHull
+
+    from dgmp.scene import obstacle_mesh
+
+    R, c = obstacle.pose.rotation, obstacle.pose.position
+    if obstacle.shape in ("cylinder", "sphere") and (obstacle.shape == "sphere"
+                                                     or abs(R[2, 2]) > 1 - 1e-9):
+        a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+        r = float(obstacle.size["radius"])
+        return c[:2] + r * np.column_stack([np.cos(a), np.sin(a)])
+    if obstacle.shape == "box":
+        e = np.asarray(obstacle.size["extents"], float) / 2
+        v = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * e
+    elif obstacle.shape == "cylinder":                        # tilted: sample both rims
+        a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+        r, h = float(obstacle.size["radius"]), float(obstacle.size["height"])
+        ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(n)])
+        v = np.vstack([ring + [0, 0, -h / 2], ring + [0, 0, h / 2]])
+    else:
+        v = np.asarray(obstacle_mesh(obstacle).vertices)
+    xy = (v @ R.T + c)[:, :2]
+    return xy[ConvexHull(xy).vertices]
+
+
+def obstacle_passage(scene: Scene, q, tool: str = "spoon") -> list[dict]:
+    """How a trajectory's tool passes each obstacle: over it, or around its side.
+
+    A tool point (hand point or spoon tip) whose (x, y) lies inside an obstacle's footprint
+    (:func:`obstacle_footprint`) is over that obstacle (it cannot be inside it in a
+    collision-free plan); a trajectory that is never over it goes around.
+
+    Parameters
+    ----------
+    scene : Scene
+    q : array_like, shape (K, 6)
+        Joint angles along the trajectory, radians.
+    tool : str
+
+    Returns
+    -------
+    list of dict
+        Per obstacle: ``name``, ``kind`` ("above" or "side"), ``over`` (K,) bool (some tool
+        point above the footprint), ``height_above_m`` (least height of a tool point over the
+        obstacle's top while over it, metres; NaN when never over), ``distance_m`` (least
+        horizontal distance from a tool point to the footprint's outline when never over,
+        else 0, metres).
+    """
+    from matplotlib.path import Path as MplPath
+
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    pts = robot.tool_points(q, tool)                          # (K, P, 3)
+    out = []
+    for ob in scene.obstacles:
+        poly = obstacle_footprint(ob)
+        inside = MplPath(poly).contains_points(pts[..., :2].reshape(-1, 2)).reshape(pts.shape[:2])
+        over = inside.any(axis=1)
+        top = obstacle_top(ob)
+        height = float((pts[..., 2][inside] - top).min()) if inside.any() else float("nan")
+        if inside.any():
+            dist = 0.0
+        else:
+            seg_a, seg_b = poly, np.roll(poly, -1, axis=0)
+            p = pts[..., :2].reshape(-1, 1, 2)
+            ab = seg_b - seg_a
+            u = np.clip(((p - seg_a) * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
+            dist = float(np.linalg.norm(p - (seg_a + u[..., None] * ab), axis=-1).min())
+        out.append({"name": ob.name, "kind": "above" if over.any() else "side", "over": over,
+                    "height_above_m": height, "distance_m": dist})
+    return out
+
+
+def obstacle_top(obstacle) -> float:
+    """Height of the highest point of an obstacle (world z, metres)."""
+    from dgmp.scene import obstacle_mesh
+
+    R, z = obstacle.pose.rotation, float(obstacle.pose.position[2])
+    if obstacle.shape == "sphere":
+        return z + float(obstacle.size["radius"])
+    if obstacle.shape == "cylinder":
+        r, h, az = float(obstacle.size["radius"]), float(obstacle.size["height"]), abs(R[2, 2])
+        return z + 0.5 * h * az + r * np.sqrt(max(0.0, 1.0 - az ** 2))
+    if obstacle.shape == "box":
+        return z + 0.5 * float(np.abs(R[2]) @ np.asarray(obstacle.size["extents"], float))
+    v = obstacle_mesh(obstacle).vertices @ R.T + obstacle.pose.position
+    return float(v[:, 2].max())

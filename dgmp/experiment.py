@@ -34,6 +34,7 @@ import os
 import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -130,7 +131,8 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
              seed: int = 0, grains: int = ev.GRAINS,
              feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
              converge_window: int | None = CONVERGE_WINDOW,
-             scoop_slot: int | None = None) -> list[dict]:
+             scoop_slot: int | None = None, plans_dir=None, demos=None,
+             seconds: float | None = None, rrt_via=None) -> list[dict]:
     """All methods on one case; exceptions become the rows' status.
 
     Parameters
@@ -154,6 +156,19 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     scoop_slot : int, optional
         Aligned slot at which the scoop ends (:func:`dgmp.evaluate.scoop_end_slot`); default
         from the guiding path (:func:`dgmp.evaluate.scoop_end_index`).
+    plans_dir : str or Path, optional
+        Save every solved plan there as ``<case>-<method>.npz`` (:func:`save_plan`).
+    rrt_via : tuple of int, optional
+        Key slots RRT passes through (``RRTOptions.via``); default
+        :func:`dgmp.evaluate.key_slots` of ``demos`` when they are given, else none (start
+        to goal).
+    demos : sequence of Demonstration, optional
+        The demonstrations the model was learned from; method ``"dmp"``
+        (:func:`dgmp.dmp.plan_dmp`) needs them.
+    seconds : float, optional
+        Wall-clock budget of each sampling planner per case (MC-RRM, PRM, RRT and the
+        ``ompl-*`` planners of :mod:`dgmp.peers`: ``planning.plan_problem``'s ``seconds``);
+        default none, and ``peers.OMPLOptions.seconds`` for the ``ompl-*`` planners.
 
     Returns
     -------
@@ -192,14 +207,29 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             try:
                 options = ({"converge_window": converge_window}
                            if method in ("mcrrm", "prm") else {})
-                plan = planning.plan_problem(problem, method, samples=samples, seed=s, **options)
+                if method == "dmp":       # a peer LfD method, not a sampling planner
+                    from dgmp import dmp
+
+                    plan = dmp.plan_dmp(model, scene, demos, problem=problem)
+                else:
+                    if seconds is not None:  # a wall-clock budget (chapter 8)
+                        options["seconds"] = seconds
+                    if method == "rrt":
+                        via = (ev.key_slots(model, demos) if rrt_via is None and demos
+                               else tuple(rrt_via or ()))
+                        if via:
+                            options["via"] = via
+                    plan = planning.plan_problem(problem, method, samples=samples, seed=s,
+                                                 **options)
                 row.update(cost=float(plan.cost), plan_seconds=float(plan.seconds),
                            samples=int(plan.samples))
                 if not plan.solved:
                     row["status"] = "no_solution"
                     continue
-                t, q = planning.timed_trajectory(plan, model.dt)
-                load = ev.plan_load_time(plan, model.dt, scoop_slot)
+                t, q = planning.timed_trajectory(plan, model.dt, tool=model.tool)
+                load = ev.plan_load_time(plan, model.dt, scoop_slot, tool=model.tool)
+                if plans_dir is not None:
+                    save_plan(Path(plans_dir) / f"{case_id}-{method}.npz", plan, t, q, load)
                 result = ev.evaluate(scene, t, q, tool=model.tool, load_time=load, grains=grains,
                                      seed=s, world=world)
                 row.update(success=bool(result["success"]),
@@ -255,7 +285,8 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         progress: bool = True, grains: int = ev.GRAINS,
         feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
         converge_window: int | None = CONVERGE_WINDOW,
-        scoop_slot: int | None = None) -> pd.DataFrame:
+        scoop_slot: int | None = None, plans_dir=None, demos=None,
+        seconds: float | None = None, rrt_via=None) -> pd.DataFrame:
     """Run every case for each method; one row per (case, method).
 
     Parameters
@@ -283,6 +314,15 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     scoop_slot : int, optional
         Aligned slot at which the scoop ends, e.g. ``evaluate.scoop_end_slot(model, demos)``;
         default per case from its guiding path.
+    plans_dir : str or Path, optional
+        Save every solved plan there (:func:`save_plan`; created if missing).
+    demos : sequence of Demonstration, optional
+        The demonstrations the model was learned from; required by method ``"dmp"``.
+    seconds : float, optional
+        Wall-clock budget of each sampling planner per case (see :func:`run_case`).
+    rrt_via : tuple of int, optional
+        Key slots RRT passes through; default :func:`dgmp.evaluate.key_slots` of ``demos``
+        when given (see :func:`run_case`).
 
     Returns
     -------
@@ -306,16 +346,26 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         raise ValueError("cases: case ids must be unique")
     if not methods:
         raise ValueError("methods: expected at least one method")
-    bad = [m for m in methods if m not in planning.METHODS]
+    bad = [m for m in methods if m not in (*planning.METHODS, "dmp")]
     if bad:
-        raise ValueError(f"methods: expected names from {list(planning.METHODS)}, got {bad}")
+        raise ValueError(f"methods: expected names from {[*planning.METHODS, 'dmp']}, "
+                         f"got {bad}")
+    if "dmp" in methods and demos is None:
+        raise ValueError("demos: method 'dmp' needs the demonstrations the model was learned "
+                         "from")
     if int(jobs) != jobs or jobs < 1:
         raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: expected a positive integer, got {samples!r}")
     args = (methods, int(samples), int(seed), int(grains), int(feasibility_samples),
             None if not converge_window else int(converge_window),
-            None if scoop_slot is None else int(scoop_slot))
+            None if scoop_slot is None else int(scoop_slot),
+            None if plans_dir is None else str(plans_dir),
+            None if demos is None else list(demos),
+            None if seconds is None else float(seconds),
+            None if rrt_via is None else tuple(int(v) for v in rrt_via))
+    if plans_dir is not None:
+        Path(plans_dir).mkdir(parents=True, exist_ok=True)
     done: dict[str, list[dict]] = {}
     bar = tqdm(total=len(cases), unit="case", desc="experiment", disable=not progress)
     try:
@@ -343,6 +393,53 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     finally:
         bar.close()
     return _frame([r for cid in ids for r in done[cid]])
+
+
+SAVED_SAMPLES = 4000
+"""At most this many of a plan's samples are kept by :func:`save_plan` (evenly spaced)."""
+
+
+def save_plan(path, plan, t, q, load_time: float) -> Path:
+    """Save a plan for figures: its timed trajectory, aligned path and (some of) its samples.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npz`` file, written atomically.
+    plan : dgmp.mcrrm.Plan
+    t : ndarray, shape (K,)
+        Seconds of the executed trajectory (:func:`dgmp.planning.timed_trajectory`).
+    q : ndarray, shape (K, 6)
+        Its joint angles, radians.
+    load_time : float
+        When the sugar is loaded, seconds.
+
+    Returns
+    -------
+    Path
+        Arrays ``t``, ``q`` (timed), ``slots``, ``path_q`` (the plan on the aligned axis),
+        ``samples`` (M, 6) (at most :data:`SAVED_SAMPLES` of the planner's samples; empty when
+        it keeps none), scalars ``cost``, ``seconds``, ``n_samples``, ``load_time``.
+    """
+    path = Path(path)
+    pts = getattr(plan, "sample_points", None)
+    pts = np.zeros((0, np.shape(q)[1])) if pts is None or len(pts) == 0 else np.asarray(pts)
+    if len(pts) > SAVED_SAMPLES:
+        pts = pts[np.linspace(0, len(pts) - 1, SAVED_SAMPLES).astype(int)]
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, t=np.asarray(t, float), q=np.asarray(q, float),
+                        slots=np.asarray(plan.t), path_q=np.asarray(plan.q, float),
+                        samples=pts.astype(float), cost=float(plan.cost),
+                        seconds=float(plan.seconds), n_samples=int(plan.samples),
+                        load_time=float(load_time))
+    os.replace(tmp, path)
+    return path
+
+
+def load_plan(path) -> dict:
+    """A plan saved by :func:`save_plan`, as a dict of arrays and floats."""
+    with np.load(path) as z:
+        return {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
 
 
 def _frame(rows: list[dict]) -> pd.DataFrame:
@@ -436,3 +533,153 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
                     "errors": int(g["status"].astype(str).str.startswith("error").sum()),
                     "mean_plan_seconds": float(g["plan_seconds"].mean())})
     return pd.DataFrame(out).set_index("method")
+
+
+# ---------------------------------------------------------------------------
+# The paper's figures beside ours (Sec. 4).
+
+PAPER_SUCCESS = {"mcrrm": (22, 24), "mean": (3, 24), "rrt": (0, 24)}
+"""The paper's sugar results (Sec. 4): (successes, feasible cases) of DGMP, the mean
+time-aligned trajectory and RRT; 3 of the 27 cases were infeasible. The paper gives RRT's
+count as "none"."""
+PAPER_PLAN_SECONDS = {"no_obstacle": 1.5, "obstacle": 410.0}
+"""The paper's MC-RRM planning time (Sec. 4): 1.5 s without an obstacle, 410 s on average with
+one (100,000 samples)."""
+PAPER_LEARN_SECONDS = 42.0
+"""The paper's learning time for the sugar task (Sec. 4)."""
+METHOD_LABELS = {"mcrrm": "DGMP (MC-RRM)", "mean": "mean trajectory", "rrt": "RRT",
+                 "prm": "PRM"}
+"""Display names of the methods."""
+
+
+def paper_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """The success-rate table beside the paper's.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        :func:`summarize` of a run.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per method of ``summary``: ``method`` (display name), ``paper`` ("22 of 24"),
+        ``paper_rate``, ``ours`` ("k of n"), ``rate``; the paper's columns are empty for a
+        method it did not run.
+    """
+    rows = []
+    for method, r in summary.iterrows():
+        ps = PAPER_SUCCESS.get(method)
+        rows.append({"method": METHOD_LABELS.get(method, method),
+                     "paper": f"{ps[0]} of {ps[1]}" if ps else "",
+                     "paper_rate": ps[0] / ps[1] if ps else math.nan,
+                     "ours": f"{int(r['successes'])} of {int(r['feasible'])}",
+                     "rate": float(r["rate"])})
+    return pd.DataFrame(rows)
+
+
+def passages(df: pd.DataFrame, cases, plans_dir, method: str = "mcrrm") -> pd.DataFrame:
+    """How each successful plan of ``method`` passes its case's first obstacle.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Results of :func:`run` with ``plans_dir``.
+    cases : sequence of (str, Scene)
+    plans_dir : str or Path
+        Where :func:`run` saved the plans.
+    method : str
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``case``, ``obstacle``, ``kind`` ("above" or "side"), ``height_above_m``,
+        ``distance_m`` (see :func:`dgmp.evaluate.obstacle_passage`), in case order.
+    """
+    scenes = dict(cases)
+    ok = df[(df["method"] == method) & df["success"].fillna(False).astype(bool)]
+    rows = []
+    for cid in ok["case"]:
+        path = Path(plans_dir) / f"{cid}-{method}.npz"
+        if not path.exists() or not scenes[cid].obstacles:
+            continue
+        info = ev.obstacle_passage(scenes[cid], load_plan(path)["path_q"])[0]
+        rows.append({"case": cid, "obstacle": info["name"], "kind": info["kind"],
+                     "height_above_m": info["height_above_m"], "distance_m": info["distance_m"]})
+    return pd.DataFrame(rows, columns=["case", "obstacle", "kind", "height_above_m",
+                                       "distance_m"])
+
+
+def figure8_cases(passage: pd.DataFrame) -> dict:
+    """Figure 8's two cases: the plan that clears its obstacle from above by the most, and the
+    one that passes beside it closest (None where there is no such plan).
+
+    Parameters
+    ----------
+    passage : pandas.DataFrame
+        :func:`passages`.
+
+    Returns
+    -------
+    dict
+        ``{"above": case id or None, "side": case id or None}``.
+    """
+    above = passage[passage["kind"] == "above"]
+    side = passage[passage["kind"] == "side"]
+    return {"above": above.loc[above["height_above_m"].idxmax(), "case"] if len(above) else None,
+            "side": side.loc[side["distance_m"].idxmin(), "case"] if len(side) else None}
+
+
+def contrast_case(df: pd.DataFrame) -> str | None:
+    """A case where DGMP succeeds, the mean trajectory collides and RRT spills (the paper's
+    Figures 1, 6 and 7); failing that, one where DGMP succeeds and the mean collides.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Results with the methods ``mcrrm``, ``mean`` and ``rrt``.
+
+    Returns
+    -------
+    str or None
+        The first such case id in case order.
+    """
+    status = df.pivot(index="case", columns="method", values="status")
+    order = list(dict.fromkeys(df["case"]))
+    status = status.reindex(order)
+    if not {"mcrrm", "mean"} <= set(status.columns):
+        return None
+    good = (status["mcrrm"] == "success") & status["mean"].astype(str).str.startswith("collision")
+    best = good & (status["rrt"] == "spilled") if "rrt" in status else good
+    for mask in (best, good):
+        if mask.any():
+            return str(mask[mask].index[0])
+    return None
+
+
+def case_summary(cases) -> pd.DataFrame:
+    """Where each case puts the bowl and the obstacles (the protocol of Sec. 4, at a glance).
+
+    Parameters
+    ----------
+    cases : sequence of (str, Scene)
+
+    Returns
+    -------
+    pandas.DataFrame
+        Indexed by case: ``bowl_offset_cm`` (from the nominal bowl), ``obstacle`` (names),
+        ``obstacle_x_m``, ``obstacle_y_m`` (of the first obstacle; NaN without one).
+    """
+    from dgmp import tasks
+
+    rows = []
+    for cid, sc in cases:
+        bowl = sc.landmarks.get("bowl")
+        off = (np.hypot(*(bowl.position - tasks.NOMINAL_BOWL.position)[:2]) * 100
+               if bowl is not None else math.nan)
+        ob = sc.obstacles[0] if sc.obstacles else None
+        rows.append({"case": cid, "bowl_offset_cm": off,
+                     "obstacle": ", ".join(o.name for o in sc.obstacles),
+                     "obstacle_x_m": ob.pose.position[0] if ob else math.nan,
+                     "obstacle_y_m": ob.pose.position[1] if ob else math.nan})
+    return pd.DataFrame(rows).set_index("case")

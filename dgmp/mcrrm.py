@@ -38,6 +38,29 @@ Choices the paper leaves open (and what this module does)
 * **Time of a guide node** is its own slot t (not k(guide[t])), which only differs when guide
   points repeat (a robot at rest); k(x) for new nodes is the nearest guide point (the paper's
   choice; loops in the guiding path are the known weakness the paper mentions).
+* **Loops: the time rule ``"parent"``** (``MCRRMOptions(time_rule="parent")``; the default
+  ``"nearest"`` is the paper's k(x)). Where the guiding path comes back near itself, the nearest
+  guide point of a node near the crossing may lie on the other pass, so the node takes a slot
+  hundreds of slots away from its neighbours; the forward-in-time graph then only offers paths
+  that jump over (or never reach) part of the task. The variant aligns a new node with the
+  nearest guide point *among the slots near its parent's*, the node it was extended from:
+  slots t whose arc length along the guiding path is within ``time_window`` of the parent's,
+  |s(t) - s(t_parent)| <= time_window, s(t) = Σ_{u<t} |guide[u+1] - guide[u]| (joint units;
+  default 2 d_max, twice the extension step). So every extension edge advances or goes back by
+  at most a window of path length and a node's slot is inherited, window by window, from the
+  component it grew out of. The window is symmetric because a component after a gap must grow
+  *backward* in time into the gap (the goal component is the only one holding the goal); a
+  one-sided window would pin its gap nodes to its first slot. Measured in arc length, not
+  slots, it spans many slots where the robot is at rest and few where it moves fast. Edges
+  stay directed forward in time by these slots (so a plan's slots never decrease). RRG
+  connection edges are kept within the same window (``Roadmap.span_limit``): a connection
+  between two passes would be the very jump the rule removes. Such an edge always pays H at
+  every slot it spans, so it rarely survives in a converged plan, but without the cap it gives
+  an early jumping plan (the sugar case "sugar-01": a first solution at 100 samples costing
+  about 300 times the final one) and costs most of the planning time (its terms and its
+  pruning; the same case ran 1.8 times longer to the same final cost). Cost of the rule: one
+  windowed nearest search per new node (:func:`time_index_window`, vectorised; the window
+  holds tens to hundreds of slots), about as fast as the k-d tree query it replaces.
 * **Sampling** (Sec. 3.2.1, "mixture of Gaussians"): a slot t uniform in 0..T-1, then
   N(guide[t], cov_scale * guide_cov[t]). Samples outside the joint limits are *rejected*
   (the mixture truncated to the limits); after 20 rounds of rejection the rest are clipped.
@@ -325,6 +348,70 @@ def time_index(problem: PlanningProblem, X: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     _, idx = problem.guide_tree.query(X)  # k(x): nearest guide point
     return np.asarray(idx, dtype=np.int64)
+
+
+def guide_arclength(problem: PlanningProblem) -> np.ndarray:
+    """Arc length along the guiding path at each slot, s(t) = Σ_{u<t} |guide[u+1] - guide[u]|.
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        Non-decreasing from 0, in joint units (radians for the robot).
+    """
+    step = np.linalg.norm(np.diff(problem.guide, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(step)])
+
+
+def time_index_window(problem: PlanningProblem, X: np.ndarray, t_parent: np.ndarray,
+                      window: float, arclength: np.ndarray | None = None) -> np.ndarray:
+    """Time alignment constrained by the parent: the nearest guide point near the parent's slot.
+
+    The slot of the guide point nearest to X[i] among the slots t with
+    |s(t) - s(t_parent[i])| <= window, s the arc length along the guiding path
+    (:func:`guide_arclength`); the time rule ``"parent"`` of :func:`plan_mcrrm` for guiding
+    paths that loop back near themselves (see the module docstring). Ties go to the earliest
+    slot. With a window longer than the path this is :func:`time_index`.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    X : ndarray, shape (N, D)
+        Configurations.
+    t_parent : ndarray, shape (N,), int
+        Slot of the node each configuration was extended from.
+    window : float
+        Half-width of the window in arc length (joint units), >= 0.
+    arclength : ndarray, shape (T,), optional
+        ``guide_arclength(problem)``, when already computed.
+
+    Returns
+    -------
+    ndarray, shape (N,), int
+        Slots in 0..T-1, each within the window of its parent's slot.
+    """
+    X = np.asarray(X, dtype=float).reshape(-1, problem.dim)
+    t_parent = np.asarray(t_parent, dtype=np.int64).reshape(-1)
+    if len(t_parent) != len(X):
+        raise ValueError(f"t_parent: expected shape ({len(X)},), got {t_parent.shape}")
+    if not window >= 0:
+        raise ValueError(f"window: must be >= 0, got {window}")
+    if len(X) == 0:
+        return np.zeros(0, dtype=np.int64)
+    s = guide_arclength(problem) if arclength is None else arclength
+    sp = s[t_parent]
+    lo = np.searchsorted(s, sp - window, side="left")
+    hi = np.searchsorted(s, sp + window, side="right")  # slots lo .. hi-1 (t_parent among them)
+    width = hi - lo
+    offsets = np.zeros(len(X), dtype=np.int64)
+    np.cumsum(width[:-1], out=offsets[1:])
+    e = np.repeat(np.arange(len(X)), width)
+    tt = lo[e] + np.arange(e.size) - offsets[e]  # every slot of every window, flattened
+    diff = X[e] - problem.guide[tt]
+    d2 = np.einsum("ld,ld->l", diff, diff)
+    best = np.minimum.reduceat(d2, offsets)
+    hit = np.flatnonzero(d2 == best[e])  # sorted, so the first hit of each window is its argmin
+    first = hit[np.r_[True, e[hit[1:]] != e[hit[:-1]]]]
+    return tt[first]
 
 
 def _edge_terms(X1, X2, t1, t2, max_terms: int | None = None):
@@ -800,6 +887,10 @@ class Roadmap:
         self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
         self._indptr = np.zeros(1, dtype=np.int32)
         self._graph_m = 0
+        # time rule "parent" (module docstring): connection edges whose slots lie more than
+        # span_limit apart in arc length along the guide (span_arclength, (T,)) are not added
+        self.span_limit = None
+        self.span_arclength = None
 
     @property
     def n(self) -> int:
@@ -985,6 +1076,10 @@ class Roadmap:
         ok = np.isfinite(d)
         a = np.broadcast_to(ids[:, None], d.shape)[ok]
         b = j[ok]
+        if self.span_limit is not None:  # no connection jumps between passes of a loop
+            s, t = self.span_arclength, self.times
+            near = np.abs(s[t[a]] - s[t[b]]) <= self.span_limit
+            a, b = a[near], b[near]
         keep = self.prune(a, b)  # edges that cannot improve the best path are not added
         a, b = a[keep], b[keep]
         if self.lazy:
@@ -1203,6 +1298,9 @@ class MCRRMOptions:
         None: never stop early (the paper's protocol).
     converge_rtol : float
         Relative tolerance of the convergence test.
+    converge_below : float, optional
+        The convergence test may only stop a plan whose cost is at most this (None: any);
+        a plan above it runs on to the budget (``dgmp.planning.stop_threshold``).
     batch_max : int
         Largest number of samples processed per iteration (1: strictly sequential).
     snapshots : tuple of int
@@ -1211,6 +1309,12 @@ class MCRRMOptions:
         Lazy validation of the RRG connection edges (see :class:`Roadmap`); the extension
         edges, which decide whether a node exists, are always checked at once. Same result as
         ``lazy=False`` (tested), far fewer collision checks.
+    time_rule : {"nearest", "parent"}
+        Time alignment of new nodes: ``"nearest"``, the paper's k(x) (:func:`time_index`), or
+        ``"parent"``, the nearest guide point within ``time_window`` of arc length around the
+        parent's slot (:func:`time_index_window`), for guiding paths with loops.
+    time_window : float, optional
+        Half-width of the ``"parent"`` window, arc length in joint units; default 2 d_max.
     """
 
     d_max: float | None = None
@@ -1223,14 +1327,21 @@ class MCRRMOptions:
     dijkstra_every: int = 100
     converge_window: int | None = None
     converge_rtol: float = 1e-3
+    converge_below: float | None = None
     batch_max: int = 64
     snapshots: tuple = ()
     lazy: bool = True
+    time_rule: str = "nearest"
+    time_window: float | None = None
 
     def __post_init__(self):
         check_roadmap_options(self)
         if not self.cov_scale > 0:
             raise ValueError(f"cov_scale: must be > 0, got {self.cov_scale}")
+        if self.time_rule not in ("nearest", "parent"):
+            raise ValueError(f"time_rule: expected 'nearest' or 'parent', got {self.time_rule!r}")
+        if self.time_window is not None and not self.time_window > 0:
+            raise ValueError(f"time_window: must be > 0, got {self.time_window}")
 
 
 def check_roadmap_options(o) -> None:
@@ -1253,6 +1364,8 @@ def check_roadmap_options(o) -> None:
         raise ValueError(f"converge_window: must be >= 1 or None, got {o.converge_window}")
     if not o.converge_rtol >= 0:
         raise ValueError(f"converge_rtol: must be >= 0, got {o.converge_rtol}")
+    if o.converge_below is not None and not o.converge_below > 0:
+        raise ValueError(f"converge_below: must be > 0 or None, got {o.converge_below}")
     if int(o.batch_max) != o.batch_max or o.batch_max < 1:
         raise ValueError(f"batch_max: must be an integer >= 1, got {o.batch_max}")
     if not isinstance(o.lazy, (bool, np.bool_)):
@@ -1313,7 +1426,7 @@ def has_converged(history, window: int, rtol: float) -> bool:
     return bool(old) and old[-1] - best <= rtol * best
 
 
-def convergence_stop(history, window: int, rtol: float):
+def convergence_stop(history, window: int, rtol: float, below: float | None = None):
     """Where a run with the convergence test would have stopped, from a longer run's history.
 
     A run that differs only by the convergence test repeats the longer run's roadmap and
@@ -1327,6 +1440,8 @@ def convergence_stop(history, window: int, rtol: float):
         ``Plan.history`` of a run without early stop.
     window : int
     rtol : float
+    below : float, optional
+        Only a cost at most this can stop (``converge_below``).
 
     Returns
     -------
@@ -1335,6 +1450,8 @@ def convergence_stop(history, window: int, rtol: float):
         have used its whole budget).
     """
     for i in range(len(history)):
+        if below is not None and history[i][1] > below:
+            continue
         if has_converged(history[:i + 1], window, rtol):
             return tuple(history[i])
     return None
@@ -1402,7 +1519,8 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
             if np.isfinite(best):
                 history.append((samples, best, perf_counter() - clock_start))
                 if o.converge_window is not None:
-                    converged = has_converged(history, o.converge_window, o.converge_rtol)
+                    converged = ((o.converge_below is None or best <= o.converge_below)
+                                 and has_converged(history, o.converge_window, o.converge_rtol))
             if samples == 0 and return_if_solved_at_zero and np.isfinite(best):
                 done = True
         if done or converged:
@@ -1474,6 +1592,10 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
     start, goal = int(ids[0]), int(ids[-1])
 
     stream = SampleStream(lambda n: sample_guide_mixture(problem, n, rng, o.cov_scale))
+    arclength = guide_arclength(problem)
+    window = 2.0 * d_max if o.time_window is None else float(o.time_window)
+    if o.time_rule == "parent":
+        rm.span_limit, rm.span_arclength = window, arclength
 
     def grow(B: int) -> np.ndarray:
         S = stream.take(B)  # samples of the Gaussian mixture of the guide points (Sec. 3.2.1)
@@ -1494,7 +1616,11 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
         rm.stats.segments_checked += int(np.count_nonzero(ok))
         ok[ok] = checked_edge_free(problem, Xp[ok], Xnew[ok])
         Xnew, parent, comp = Xnew[ok], parent[ok], comp[ok]
-        new = rm.add_nodes(Xnew, time_index(problem, Xnew), comp)  # k(x) (Sec. 3.2.2)
+        if o.time_rule == "parent":  # k(x) near the parent's slot (module docstring, loops)
+            tnew = time_index_window(problem, Xnew, rm.times[parent], window, arclength)
+        else:
+            tnew = time_index(problem, Xnew)  # k(x): nearest guide point (Sec. 3.2.2)
+        new = rm.add_nodes(Xnew, tnew, comp)
         rm.connect(new, parent)  # joins C_i and the global graph, RRG edges to any C_j
         for c in range(n_comp):
             mine = comp == c
@@ -1507,3 +1633,56 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
 
     return run_anytime(problem, rm, grow, start, goal, o, batch_size, "mcrrm", clock,
                        return_if_solved_at_zero=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Time alignment of a plan (the loop limitation, Sec. 3.2.2)
+# --------------------------------------------------------------------------------------------
+
+def alignment_measures(problem: PlanningProblem, plan: Plan, tol: float | None = None) -> dict:
+    """How well a plan keeps to the task's timing: time jumps and skipped guide points.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    plan : Plan
+        A solved roadmap plan (``path_nodes`` and ``node_times`` set), or any plan with ``q``
+        and ``t`` (the jump is then taken between consecutive executed configurations).
+    tol : float, optional
+        Distance (joint units) within which the plan counts as visiting a guide point; default
+        :func:`default_d_max` (5% of the joint-box diagonal).
+
+    Returns
+    -------
+    dict
+        ``max_jump`` (int): the most slots one edge of the plan spans; ``jump_from``,
+        ``jump_to`` (int): its slots; ``jump_arclength`` (float): the guide's arc length over
+        that edge, joint units (a robot at rest adds slots but no length); ``skipped_fraction``
+        (float): the fraction of the collision-free guide points that no executed
+        configuration comes within ``tol`` of (parts of the task the plan leaves out);
+        ``max_lag`` (float): the largest distance between an executed configuration and the
+        guide point of its own slot, joint units; ``tol`` (float).
+
+    Raises
+    ------
+    ValueError
+        If the plan is not solved.
+    """
+    if not plan.solved:
+        raise ValueError(f"plan: status {plan.status!r}, alignment needs a solved plan")
+    tol = default_d_max(problem) if tol is None else float(tol)
+    if len(plan.path_nodes) >= 2 and len(plan.node_times):
+        tn = plan.node_times[plan.path_nodes]
+    else:
+        tn = np.asarray(plan.t, dtype=np.int64)
+    dt = np.diff(tn)
+    k = int(np.argmax(dt)) if dt.size else 0
+    t1, t2 = (int(tn[k]), int(tn[k + 1])) if dt.size else (int(tn[0]), int(tn[0]))
+    s = guide_arclength(problem)
+    free = ~checked_in_collision(problem, problem.guide)
+    near, _ = cKDTree(plan.q).query(problem.guide[free])
+    lag = np.linalg.norm(plan.q - problem.guide[plan.t], axis=1)
+    return {"max_jump": t2 - t1, "jump_from": t1, "jump_to": t2,
+            "jump_arclength": float(s[t2] - s[t1]),
+            "skipped_fraction": float(np.mean(near > tol)) if near.size else 0.0,
+            "max_lag": float(lag.max()), "tol": tol}

@@ -481,18 +481,24 @@ class CostMetric:
         """H(θ, t) (N,) for checked Q (N, 6) and t (N,) int; see :meth:`__call__`."""
         n, P, M = len(Q), self._n_points, len(self.model.landmarks)
         fast = self.__dict__.get("_fast")
-        if fast is None:  # R_jᵀ as one (3, 3M) matrix and R_jᵀ o_j, cached on first use
+        if fast is None:  # cached on first use: R_jᵀ as one (3, 3M) matrix, R_jᵀ o_j, and the
+            # landmark blocks' means (T, M, 3P) and weights (T, M, 3P, 3P) stacked, so that all
+            # landmark terms are one batched product
+            mean = self.model.mean
             fast = (self.R.transpose(1, 0, 2).reshape(3, 3 * M),
-                    np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M))
+                    np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
+                    np.ascontiguousarray(mean[:, self._blocks[0]]), self.model.weight[0],
+                    np.ascontiguousarray(mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P)),
+                    np.stack(self.model.weight[1:], axis=1) if M else None)
             self._fast = fast
-        Rcat, Ro = fast
-        pts = robot.tool_points(Q, self.model.tool).reshape(n * P, 3)         # K(θ)
-        local = (pts @ Rcat - Ro).reshape(n, P, M, 3).transpose(0, 2, 1, 3)  # R_jᵀ (K - o_j)
-        r = np.concatenate([Q, local.reshape(n, 3 * P * M)], axis=1) - self.model.mean[t]
-        out = np.zeros(n)
-        for b, W in zip(self._blocks, self.model.weight):
-            rb = r[:, b]
-            out += np.einsum("ni,ni->n", np.einsum("nij,nj->ni", W[t], rb), rb)  # rᵀ W_t r, Eq. (H)
+        Rcat, Ro, mean_j, W_j, mean_l, W_l = fast
+        r = Q - mean_j[t]                                                    # θ - θ̂_t
+        out = np.einsum("ni,ni->n", np.einsum("nij,nj->ni", W_j[t], r), r)
+        if M:
+            pts = robot.tool_points(Q, self.model.tool).reshape(n * P, 3)     # K(θ)
+            local = (pts @ Rcat - Ro).reshape(n, P, M, 3).transpose(0, 2, 1, 3)  # R_jᵀ (K - o_j)
+            rl = local.reshape(n, M, 3 * P) - mean_l[t]
+            out += np.einsum("nki,nki->n", np.einsum("nkij,nkj->nki", W_l[t], rl), rl)  # Eq. (H)
         return np.maximum(out, 0.0)
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

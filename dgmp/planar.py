@@ -298,3 +298,174 @@ def grid_optimum(problem: PlanningProblem, n: int = 151, radius: float = 0.04) -
                 history=[(0, float(dist[goal]), 0.0)], samples=0, seconds=0.0, method="grid",
                 nodes=X, edges=edges, component=np.full(N + 2, -1),
                 sample_points=np.zeros((0, 2)), path_nodes=path, node_times=t)
+
+
+# --------------------------------------------------------------------------------------------
+# A guiding path that comes back along itself (the loop limitation of k(x), Sec. 3.2.2)
+# --------------------------------------------------------------------------------------------
+
+HAIRPIN_OBSTACLE = np.array([[0.40, -0.10], [0.56, -0.10], [0.56, 0.56], [0.40, 0.56]])
+"""The hairpin problem's obstacle: a box over the outbound pass and everything below it,
+reaching past the middle line between the two passes (y = 0.5), shape (4, 2)."""
+
+
+def hairpin_curve(T: int = 200, x0: float = 0.15, x1: float = 0.8, y_out: float = 0.3,
+                  y_back: float = 0.7) -> np.ndarray:
+    """A guiding path out and back: right along y = y_out, a half circle, left along y = y_back.
+
+    The path runs at constant speed from (x0, y_out) to (x0, y_back), like a task that passes
+    over the same region before and after its middle part (the spoon over the table before and
+    after the pour) and returns near where it started.
+
+    Parameters
+    ----------
+    T : int
+        Number of slots (guide points), >= 2.
+    x0, x1 : float
+        Start/end and turning abscissa, x0 < x1.
+    y_out, y_back : float
+        Heights of the outbound and the return pass, y_out < y_back.
+
+    Returns
+    -------
+    ndarray, shape (T, 2)
+    """
+    if T < 2:
+        raise ValueError(f"T: needs at least 2 slots, got {T}")
+    if not (x0 < x1 and y_out < y_back):
+        raise ValueError(f"x0, x1, y_out, y_back: need x0 < x1 and y_out < y_back, got "
+                         f"{x0}, {x1}, {y_out}, {y_back}")
+    r = 0.5 * (y_back - y_out)
+    straight = x1 - x0
+    total = 2 * straight + math.pi * r
+    s = np.linspace(0.0, total, T)
+    out = s <= straight
+    back = s >= straight + math.pi * r
+    phi = np.clip((s - straight) / r, 0.0, math.pi)  # angle along the half circle
+    x = np.where(out, x0 + s, np.where(back, x1 - (s - straight - math.pi * r),
+                                       x1 + r * np.sin(phi)))
+    y = np.where(out, y_out, np.where(back, y_back, y_out + r - r * np.cos(phi)))
+    return np.stack([x, y], axis=1)
+
+
+def hairpin_problem(T: int = 200, obstacles: Sequence[np.ndarray] | None = None,
+                    floor: float = 0.01, std_along: float = 0.04,
+                    std_across: float = 0.08) -> PlanningProblem:
+    """The looping 2-D problem: the hairpin guiding path with an obstacle on its outbound pass.
+
+    The obstacle (default :data:`HAIRPIN_OBSTACLE`) covers the outbound pass and the space below
+    it, so every way around it passes closer to the return pass than to the outbound one: the
+    paper's k(x) (nearest guide point) gives those detour nodes slots of the return pass.
+    Cost as in :func:`planar_problem`, H = Mahalanobis² to the slot's guide point + floor,
+    with a constant across-path standard deviation.
+
+    Parameters
+    ----------
+    T : int
+        Number of slots.
+    obstacles : sequence of ndarray, shape (V_i, 2), optional
+        Polygons; default ``(HAIRPIN_OBSTACLE,)``.
+    floor : float
+        Constant added to H, > 0.
+    std_along, std_across : float
+        Standard deviations of the slot covariances along and across the path.
+
+    Returns
+    -------
+    PlanningProblem
+        On the unit square; start (0.15, 0.3), goal (0.15, 0.7).
+    """
+    if not floor > 0:
+        raise ValueError(f"floor: must be > 0, got {floor}")
+    polygons = [np.asarray(P, dtype=float) for P in
+                ((HAIRPIN_OBSTACLE,) if obstacles is None else obstacles)]
+    for i, P in enumerate(polygons):
+        if P.ndim != 2 or P.shape[1] != 2 or len(P) < 3:
+            raise ValueError(f"obstacles[{i}]: expected shape (V>=3, 2), got {P.shape}")
+    guide = hairpin_curve(T)
+    cov = guide_covariances(guide, std_along, (std_across, std_across))
+    return PlanningProblem(
+        lower=np.zeros(2), upper=np.ones(2), guide=guide, guide_cov=cov,
+        cost=MahalanobisCost(guide, cov, floor), in_collision=PolygonCollision(polygons),
+        edge_free=PolygonEdges(polygons))
+
+
+def time_grid_optimum(problem: PlanningProblem, n: int = 101, radius: float = 0.03) -> Plan:
+    """Reference optimum in configuration x time, independent of any time alignment k(x).
+
+    Dynamic programming over states (lattice node, slot): at every slot t = 1..T-1 the path
+    moves from its node to a free lattice node within ``radius`` (or stays) along a free
+    segment and pays H(x, t) there, so the cost is Σ_{t>=1} H(q_t, t) over exactly T - 1
+    moves, the scale of :func:`dgmp.mcrrm.trajectory_cost`. Start and goal are the lattice
+    nodes nearest guide[0] and guide[-1] (exact when they lie on the lattice). Unlike
+    :func:`grid_optimum`, which inherits k(x) and so its misalignment on a looping guide,
+    this is the optimum of the time-indexed cost itself, at one move of at most ``radius`` per
+    slot and no pauses; MC-RRM may pause (repeat a slot, paying a term) or move faster, so it
+    is a reference, not a strict bound.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+        A 2-D problem.
+    n : int
+        Lattice points per axis.
+    radius : float
+        Largest move per slot, C-space units (several lattice steps).
+
+    Returns
+    -------
+    Plan
+        method "grid"; ``q`` (T, 2) and ``t`` = 0..T-1 the optimal lattice trajectory.
+    """
+    if problem.dim != 2:
+        raise ValueError(f"problem: time_grid_optimum needs a 2-D problem, got D={problem.dim}")
+    if n < 2:
+        raise ValueError(f"n: needs at least 2 lattice points per axis, got {n}")
+    check_endpoints(problem)
+    axes = [np.linspace(problem.lower[i], problem.upper[i], n) for i in range(2)]
+    gx, gy = np.meshgrid(axes[0], axes[1], indexing="ij")
+    X = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    step = (problem.upper - problem.lower) / (n - 1)
+    Ri, Rj = (int(math.floor(radius / s)) for s in step)
+    offsets = [(i, j) for i in range(-Ri, Ri + 1) for j in range(-Rj, Rj + 1)
+               if (i * step[0]) ** 2 + (j * step[1]) ** 2 <= radius ** 2]
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    free_node = ~problem.in_collision(X)
+    src = np.full((len(offsets), n * n), -1, dtype=np.int64)  # predecessor of node j per move
+    for m, (di, dj) in enumerate(offsets):
+        pi, pj = ii - di, jj - dj
+        ok = (pi >= 0) & (pi < n) & (pj >= 0) & (pj < n)
+        a = (pi * n + pj)[ok]
+        b = (ii * n + jj)[ok]
+        good = free_node[a] & free_node[b]
+        a, b = a[good], b[good]
+        moving = a != b
+        good = np.ones(len(a), dtype=bool)
+        good[moving] = problem.edge_free(X[a[moving]], X[b[moving]])
+        src[m, b[good]] = a[good]
+    start = int(np.argmin(np.linalg.norm(X - problem.guide[0], axis=1)))
+    goal = int(np.argmin(np.linalg.norm(X - problem.guide[-1], axis=1)))
+    V = np.full(n * n, np.inf)
+    V[start] = 0.0
+    arg = np.zeros((problem.T, n * n), dtype=np.int16)
+    safe = np.where(src >= 0, src, 0)
+    nodes_t = np.zeros(n * n, dtype=np.int64)
+    for t in range(1, problem.T):
+        cand = np.where(src >= 0, V[safe], np.inf)  # (moves, n²) cost of arriving by each move
+        arg[t] = np.argmin(cand, axis=0)
+        best = cand[arg[t], np.arange(n * n)]
+        nodes_t[:] = t
+        V = best + problem.cost(X, nodes_t)  # Σ H(q_t, t): one term per slot
+    if not np.isfinite(V[goal]):
+        return Plan(q=np.zeros((0, 2)), t=np.zeros(0, dtype=np.int64), cost=np.inf,
+                    status="no_solution", history=[], samples=0, seconds=0.0, method="grid",
+                    nodes=X, edges=np.zeros((0, 2), dtype=np.int64),
+                    component=np.full(n * n, -1), sample_points=np.zeros((0, 2)))
+    path = np.empty(problem.T, dtype=np.int64)
+    path[-1] = goal
+    for t in range(problem.T - 1, 0, -1):
+        path[t - 1] = src[arg[t, path[t]], path[t]]
+    return Plan(q=X[path], t=np.arange(problem.T), cost=float(V[goal]), status="solved",
+                history=[(0, float(V[goal]), 0.0)], samples=0, seconds=0.0, method="grid",
+                nodes=X, edges=np.zeros((0, 2), dtype=np.int64), component=np.full(n * n, -1),
+                sample_points=np.zeros((0, 2)))

@@ -40,6 +40,17 @@ Choices the paper leaves open
   moderate arm speed; the paper gives none). The n_k - 1 configurations inside a step are linear interpolations
   on the planned segment, so the timed trajectory is sampled at exactly dt and never leaves the
   checked segments.
+* **Acceleration.** A roadmap path is piecewise linear, and at the demonstrated pace its
+  velocity can jump at a node: on the canister case sugar-01 the spoon tip went from 0.07 to
+  0.73 m/s within 0.07 s (about 10 m/s², a g), and 26 of 30 grains flew off a level tray.
+  No robot controller executes such steps, and the paper does not say how its plans were
+  timed. With ``tool=`` (as the experiments run), :func:`timed_trajectory` therefore stretches
+  its steps until the tool points' velocity changes by at most :data:`MAX_TOOL_ACCEL` =
+  3 m/s², from rest to rest (:func:`limit_tool_acceleration`): just above the demonstrator's
+  own peak (1.7-2.9 m/s² in the committed demonstrations, smoothed over 0.2 s; 0.4-0.6 m/s²
+  while carrying; tested) and well below the 5.9 m/s² at which a grain slides on a level tray
+  (friction 0.6). It only slows the execution down; the path and the order of events are the
+  plan's. On sugar-01 the same 80,000-sample plan then delivers all 30 grains.
 * **Stopping rule.** The paper budgets 100,000 samples per plan. That stays the maximum
   (``samples=``, ``dgmp plan --samples``), but MC-RRM and PRM stop as soon as the best cost
   fell by at most :data:`CONVERGE_RTOL` = 1% over the last :data:`CONVERGE_WINDOW` = 10,000
@@ -50,6 +61,17 @@ Choices the paper leaves open
   ``python -m dgmp.bench plan`` (``stop_cost``, ``stop_samples``): the cost can still fall
   late, when the roadmap finds a better way around the obstacle, and no window rule can
   foresee that.
+* **Stopping only a plausible plan.** A window rule alone stops on a plateau, and the worst
+  plateau is a roadmap whose only connection skips a part of the task: on the canister case
+  sugar-01 the first solution (4,000 samples) jumps in one edge from the carry to after the
+  pour, costs 3.0 million against 18,500 at 100,000 samples, and the 10,000-sample window
+  stopped it there (it spilled). So the rule may only stop a plan whose cost is at most
+  :func:`stop_threshold`: the guiding path's cost (a lower bound of every plan's cost: each
+  slot's term is at least the guide's minimum) plus T · D, with D the dimension of the
+  model's features (24 for the sugar model). D is the expected value of H at a configuration
+  drawn from the learned Gaussians, so the threshold admits any plan that is, on average over
+  its slots, as likely under the model as a typical demonstration; a plan above it runs on to
+  the sample budget. ``converge_below=None`` drops the condition.
 """
 
 from __future__ import annotations
@@ -66,11 +88,12 @@ from dgmp import features, robot, tasks
 from dgmp.baselines import PRMOptions, RRTOptions, plan_mean, plan_prm, plan_rrt
 from dgmp.collision import Checker
 from dgmp.guide import guiding_path
-from dgmp.mcrrm import MCRRMOptions, Plan, PlanningProblem, convergence_stop, plan_mcrrm
+from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, plan_mcrrm,
+                        trajectory_cost)
 from dgmp.model import TaskModel
 
 __all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "CONVERGE_WINDOW",
-           "CONVERGE_RTOL", "FlooredCost", "JointTermBound", "CheckerCollision", "CheckerEdges",
+           "CONVERGE_RTOL", "MAX_TOOL_ACCEL", "limit_tool_acceleration", "stop_threshold", "FlooredCost", "JointTermBound", "CheckerCollision", "CheckerEdges",
            "build_problem", "plan", "plan_problem", "timed_trajectory", "anytime_figures",
            "anytime_benchmark", "write_plan_csv", "read_plan_csv", "CARRY_LANDMARKS",
            "CARRY_KEYFRAMES", "carry_path", "hand_model"]
@@ -81,7 +104,10 @@ EDGE_STEP = 0.02
 """Largest joint change between checked configurations of an edge, radians."""
 MAX_JOINT_SPEED = 2.0
 """Joint speed limit of an executed trajectory, rad/s."""
-METHODS = ("mcrrm", "prm", "rrt", "mean")
+MAX_TOOL_ACCEL = 3.0
+"""Acceleration limit of the tool points in an executed trajectory, m/s² (module docstring)."""
+METHODS = ("mcrrm", "prm", "rrt", "mean", "ompl-rrtstar", "ompl-informedrrtstar",
+           "ompl-sorrtstar", "ompl-bitstar", "ompl-prmstar")
 """Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
 CONVERGE_WINDOW = 10_000
 """Default stopping rule of the roadmap planners on the robot: the window, samples."""
@@ -223,6 +249,36 @@ def build_problem(model, scene, checker: Checker | None = None, *,
                            cost_bound=JointTermBound(model, cost_floor))
 
 
+def stop_threshold(problem: PlanningProblem, excess: float | None = None) -> float | None:
+    """The largest cost at which the stopping rule may stop a plan (module docstring).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+        A problem of :func:`build_problem` (its cost is a :class:`FlooredCost` of a
+        :class:`dgmp.model.CostMetric`).
+    excess : float, optional
+        Allowed mean excess of H per slot over the guiding path's; default the dimension D
+        of the model's features.
+
+    Returns
+    -------
+    float or None
+        Σ_{t>=1} H(guide_t, t) + (T - 1) · excess; None when ``excess`` is omitted and the
+        problem's cost is not a learned model's (no D to take).
+    """
+    if excess is None:
+        model = getattr(getattr(problem.cost, "H", None), "model", None)
+        if model is None:
+            return None
+        excess = float(model.mean.shape[1])
+    if not excess > 0:
+        raise ValueError(f"excess: must be > 0, got {excess}")
+    T = len(problem.guide)
+    floor = trajectory_cost(problem, problem.guide, np.arange(T))
+    return floor + (T - 1) * float(excess)
+
+
 def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int = 100_000,
                  seed: int | np.random.Generator | None = 0, seconds: float | None = None,
                  **options) -> Plan:
@@ -233,7 +289,9 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     problem : PlanningProblem
     method : str
         ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"prm"``, ``"rrt"`` or ``"mean"``
-        (:mod:`dgmp.baselines`).
+        (:mod:`dgmp.baselines`), or an OMPL planner ``"ompl-rrtstar"``, ...
+        (:func:`dgmp.peers.plan_method`: ``samples`` caps its iterations, ``seconds`` is its
+        wall-clock budget, default ``peers.OMPLOptions.seconds``).
     samples : int
         Largest sample budget (ignored by ``"mean"``). MC-RRM and PRM stop earlier by the
         default stopping rule (:data:`CONVERGE_WINDOW`, :data:`CONVERGE_RTOL`; module
@@ -263,6 +321,10 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
         if options:
             raise ValueError(f"options: the mean baseline takes none, got {sorted(options)}")
         return plan_mean(problem)
+    if method.startswith("ompl-"):  # OMPL's planners (dgmp.peers, chapter 8), imported lazily
+        from dgmp import peers
+
+        return peers.plan_method(problem, method, samples, seed, seconds, **options)
     kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm), "prm": (PRMOptions, plan_prm),
              "rrt": (RRTOptions, plan_rrt)}
     kind, run = kinds[method]
@@ -272,7 +334,8 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
         raise ValueError(f"options: {unknown} are not options of method {method!r} "
                          f"(known: {sorted(known)})")
     if method in ("mcrrm", "prm"):  # the default stopping rule (module docstring)
-        options = {"converge_window": CONVERGE_WINDOW, "converge_rtol": CONVERGE_RTOL, **options}
+        options = {"converge_window": CONVERGE_WINDOW, "converge_rtol": CONVERGE_RTOL,
+                   "converge_below": stop_threshold(problem), **options}
     return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
 
 
@@ -312,14 +375,18 @@ def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
     return plan_problem(problem, method, samples, seed, seconds, **options)
 
 
-def timed_trajectory(plan: Plan, dt: float, max_speed: float = MAX_JOINT_SPEED
+def timed_trajectory(plan: Plan, dt: float, max_speed: float = MAX_JOINT_SPEED,
+                     tool: str | None = None, max_accel: float = MAX_TOOL_ACCEL
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """The executable joint trajectory of a plan, sampled every ``dt`` seconds.
+    """The executable joint trajectory of a plan.
 
     Step k, from ``plan.q[k]`` to ``plan.q[k+1]``, takes n_k = max(Δslot_k, 1,
     ceil(max_j |Δq_kj| / (max_speed · dt))) periods of dt (see the module docstring): the
     demonstrated pace, at least one period per step, no joint faster than ``max_speed``.
-    The configurations inside a step are evenly spaced on its straight segment.
+    The configurations inside a step are evenly spaced on its straight segment. With a
+    ``tool``, the samples are then retimed (never sped up) so that the tool points' velocity
+    changes by at most ``max_accel`` per second, starting and ending at rest
+    (:func:`limit_tool_acceleration`; module docstring).
 
     Parameters
     ----------
@@ -329,11 +396,17 @@ def timed_trajectory(plan: Plan, dt: float, max_speed: float = MAX_JOINT_SPEED
         Seconds per aligned slot (``model.dt``), > 0.
     max_speed : float
         Joint speed limit, rad/s, > 0.
+    tool : str, optional
+        The robot's tool (the first 6 columns of ``plan.q`` are its joints); None: no
+        acceleration limit (then ``t = dt * arange(K)``).
+    max_accel : float
+        Largest acceleration of the tool points, m/s², > 0.
 
     Returns
     -------
     t : ndarray, shape (K,)
-        Seconds, ``dt * arange(K)``.
+        Seconds, strictly increasing from 0 (``dt * arange(K)`` without a tool; else spaced
+        at least dt apart).
     q : ndarray, shape (K, D)
         Radians; passes through every ``plan.q[k]``; consecutive rows differ by at most
         ``max_speed * dt`` in every joint.
@@ -367,7 +440,64 @@ def timed_trajectory(plan: Plan, dt: float, max_speed: float = MAX_JOINT_SPEED
     frac = (np.arange(step.size) - first[step] + 1) / n[step]  # 1/n_k .. 1 within step k
     out = np.vstack([q[:1], q[step] + frac[:, None] * (q[step + 1] - q[step])])
     out[1:][frac == 1.0] = q[step[frac == 1.0] + 1]             # the plan's points exactly
-    return dt * np.arange(len(out)), out
+    if tool is None:
+        return dt * np.arange(len(out)), out
+    tau = limit_tool_acceleration(out, np.full(len(out) - 1, dt), tool, max_accel)
+    return np.concatenate([[0.0], np.cumsum(tau)]), out
+
+
+def limit_tool_acceleration(q: np.ndarray, tau: np.ndarray, tool: str,
+                            max_accel: float = MAX_TOOL_ACCEL, max_rounds: int = 20_000
+                            ) -> np.ndarray:
+    """Stretch step durations until the tool points accelerate by at most ``max_accel``.
+
+    The tool points (:func:`dgmp.robot.tool_points`) move at constant velocity
+    u_k = (p_{k+1} - p_k) / τ_k over step k; at sample k the velocity changes by
+    |u_k - u_{k-1}| over about (τ_{k-1} + τ_k) / 2 seconds, with u = 0 before the first and
+    after the last step (the robot starts and ends at rest). Every violated sample stretches
+    its two steps by the square root of its excess ratio (stretching both by s divides the
+    ratio by s²), and the rounds repeat until none is violated: durations only grow, so the
+    path, the order of events and the speed limits are kept.
+
+    Parameters
+    ----------
+    q : ndarray, shape (K, D)
+        Joint samples (the first 6 columns are the robot's joints), radians.
+    tau : ndarray, shape (K - 1,)
+        Step durations, seconds, > 0.
+    tool : str
+    max_accel : float
+        m/s², > 0.
+    max_rounds : int
+
+    Returns
+    -------
+    ndarray, shape (K - 1,)
+        Durations >= ``tau``, seconds.
+
+    Raises
+    ------
+    ValueError
+        For a non-positive ``max_accel`` or a limit not met within ``max_rounds``.
+    """
+    if not (math.isfinite(max_accel) and max_accel > 0):
+        raise ValueError(f"max_accel: must be a finite number > 0, got {max_accel!r}")
+    tau = np.asarray(tau, dtype=float).copy()
+    if len(tau) == 0:
+        return tau
+    P = robot.tool_points(np.asarray(q, float)[:, :len(robot.JOINT_NAMES)], tool)
+    d = np.diff(P.reshape(len(P), -1), axis=0).reshape(len(tau), -1, 3)   # (K-1, points, 3)
+    zero = np.zeros((1,) + d.shape[1:])
+    for _ in range(max_rounds):
+        u = d / tau[:, None, None]
+        du = np.linalg.norm(np.diff(np.concatenate([zero, u, zero]), axis=0), axis=2).max(axis=1)
+        span = 0.5 * (np.concatenate([[0.0], tau]) + np.concatenate([tau, [0.0]]))  # (K,)
+        ratio = du / (max_accel * span)
+        if ratio.max() <= 1.0 + 1e-9:
+            return tau
+        s = np.sqrt(np.maximum(ratio, 1.0)) * (1.0 + 1e-6)
+        tau *= np.maximum(s[:-1], s[1:])                     # each step: its worse end
+    raise ValueError(f"max_accel: {max_accel} m/s² not met within {max_rounds} rounds")
 
 
 def anytime_figures(plan: Plan, marks=(1_000, 10_000, 100_000), rtol: float = 0.01) -> dict:

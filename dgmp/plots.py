@@ -330,18 +330,9 @@ def guide_task_figure(model, scene, guide, collides=None, point: int = -1,
 
 def _obstacle_top(ob) -> float:
     """Height of the highest point of an obstacle, metres."""
-    from dgmp.scene import obstacle_mesh
+    from dgmp.evaluate import obstacle_top
 
-    R, z = ob.pose.rotation, float(ob.pose.position[2])
-    if ob.shape == "sphere":
-        return z + float(ob.size["radius"])
-    if ob.shape == "cylinder":
-        r, h, az = float(ob.size["radius"]), float(ob.size["height"]), abs(R[2, 2])
-        return z + 0.5 * h * az + r * np.sqrt(max(0.0, 1.0 - az ** 2))
-    if ob.shape == "box":
-        return z + 0.5 * float(np.abs(R[2]) @ np.asarray(ob.size["extents"], float))
-    v = obstacle_mesh(ob).vertices @ R.T + ob.pose.position
-    return float(v[:, 2].max())
+    return obstacle_top(ob)
 
 
 def robot_renders(images, titles=None, ncols=None, width=3.6) -> Figure:
@@ -1119,4 +1110,352 @@ def grain_figure(result, title: str = "") -> Figure:
     b.set_title("(b) grains at the end, from above", fontsize=10)
     if title:
         fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def figure8(panels, tool: str = "spoon", point: int = -1, max_samples: int = 3000) -> Figure:
+    """Figure 8: test cases from above, the demonstrated mean, the MC-RRM plan and its samples.
+
+    Top row: the scene from above with the spoon tip of the guiding path (the demonstrations'
+    time-aligned mean, red), of the MC-RRM plan (green) and of the planner's samples projected
+    into the workspace by forward kinematics (blue dots). Bottom row: the tip's height against
+    the aligned slot for both, with the obstacle's top, shaded where the plan is over the
+    obstacle.
+
+    Parameters
+    ----------
+    panels : sequence of dict
+        One column each, keys ``scene``, ``guide`` (T, 6), ``plan_q`` (K, 6) and ``plan_slots``
+        (K,) (the plan on the aligned axis), ``samples`` (M, 6) joint-space samples (may be
+        empty), ``title`` (str).
+    tool : str
+    point : int
+        Which tool point to draw (default the last: the spoon tip).
+    max_samples : int
+        At most this many samples drawn per panel (evenly spaced).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from dgmp import evaluate, robot
+
+    n = len(panels)
+    fig = Figure(figsize=(4.2 * n, 7.4), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(2, n, height_ratios=[1.6, 1.0], squeeze=False))
+    for i, p in enumerate(panels):
+        scene = p["scene"]
+        ax, bx = axes[0, i], axes[1, i]
+        xy = _draw_scene_top(ax, scene, None, tool)
+        g = robot.tool_points(p["guide"], tool)[:, point]
+        c = robot.tool_points(p["plan_q"], tool)[:, point]
+        s = np.asarray(p.get("samples", np.zeros((0, 6))))
+        if len(s) > max_samples:
+            s = s[np.linspace(0, len(s) - 1, max_samples).astype(int)]
+        if len(s):
+            sp = xy(robot.tool_points(s, tool)[:, point])
+            ax.plot(sp[:, 0], sp[:, 1], ".", color="#1f4fd6", ms=1.2, alpha=0.35, zorder=6,
+                    label="MC-RRM samples")
+        gp, cp = xy(g), xy(c)
+        ax.plot(gp[:, 0], gp[:, 1], "-", color="#d62728", lw=1.6, zorder=7,
+                label="demonstrations' mean (guiding path)")
+        ax.plot(cp[:, 0], cp[:, 1], "-", color="#2ca02c", lw=1.8, zorder=8, label="MC-RRM plan")
+        ax.set_title(p.get("title", ""), fontsize=10)
+        if i:
+            ax.set_ylabel("")
+        slots = np.asarray(p["plan_slots"])
+        bx.plot(np.arange(len(g)), g[:, 2], color="#d62728", lw=1.4, label="guiding path")
+        bx.plot(slots, c[:, 2], color="#2ca02c", lw=1.6, label="MC-RRM plan")
+        for ob, info in zip(scene.obstacles, evaluate.obstacle_passage(scene, p["plan_q"], tool)):
+            bx.axhline(evaluate.obstacle_top(ob), color="#2e9d3a", ls="--", lw=1.0,
+                       label=f"top of the {ob.name}")
+            _shade_slots(bx, np.isin(np.arange(len(g)), slots[info["over"]]), color="#2e9d3a",
+                         label=f"plan over the {ob.name}" if info["over"].any() else None)
+        bx.axhline(scene.table.height, color="#7a5a3a", lw=1.0, label="table")
+        bx.set_xlabel("aligned time slot")
+        bx.set_ylabel("spoon tip height (m)" if not i else "")
+        if not i:
+            ax.legend(fontsize=7, loc="lower left")
+            bx.legend(fontsize=7, loc="upper right")
+    return fig
+
+
+def figure9_top(scene, paths: dict, lifted=None, tolerance=None, towel_radius=None) -> Figure:
+    """Figure 9 from above: the wiped path of the towel point around a novel obstacle.
+
+    Parameters
+    ----------
+    scene : dgmp.scene.Scene
+        The cleaning scene with its obstacle (drawn with its footprint and, dotted, the
+        footprint grown by ``towel_radius``, where the towel's centre cannot go low).
+    paths : dict of str to ndarray, shape (K, 3)
+        Towel-point paths during the wipe, world frame, metres, in drawing order; the labels
+        ``"demonstration mean"``, ``"guiding path"`` and ``"MC-RRM plan"`` get the paper's
+        colours (red, dashed grey, green), others the default cycle.
+    lifted : ndarray of bool, shape (K,), optional
+        For the path labelled ``"MC-RRM plan"`` (else the last one): points where the towel is
+        off the table (drawn as open circles).
+    tolerance : float, optional
+        The on-table tolerance, metres (for the legend).
+    towel_radius : float, optional
+        Radius of the towel clump, metres.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.patches import Circle
+
+    def xy(p):                      # world (x, y) -> page (-y, x): the robot faces up
+        p = np.atleast_2d(p)
+        return np.column_stack([-p[:, 1], p[:, 0]])
+
+    style = {"demonstration mean": dict(color="#d62728", lw=2.4, ls="-"),
+             "guiding path": dict(color="#555555", lw=1.4, ls="--"),
+             "MC-RRM plan": dict(color="#2ca02c", lw=1.8, ls="-")}
+    fig = Figure(figsize=(5.6, 4.6), layout="constrained")
+    ax = fig.subplots()
+    t = scene.table
+    allp = np.vstack([xy(p) for p in paths.values()])
+    for ob in scene.obstacles:
+        c = xy(ob.pose.position)[0]
+        if ob.shape in ("cylinder", "sphere"):
+            r = float(ob.size["radius"])
+            ax.add_patch(Circle(c, r, facecolor="#2e9d3a", alpha=0.6, zorder=2,
+                                label=f"{ob.name} footprint"))
+            if towel_radius:
+                ax.add_patch(Circle(c, r + towel_radius, fill=False, ls=":", color="#2e9d3a",
+                                    zorder=2, label=f"{ob.name} + towel radius"))
+        allp = np.vstack([allp, c[None]])
+    for k, (label, p) in enumerate(paths.items()):
+        q = xy(p)
+        ax.plot(q[:, 0], q[:, 1], zorder=4 + k, label=label, **style.get(label, {}))
+    if lifted is not None and np.any(lifted):
+        q = xy(paths.get("MC-RRM plan", list(paths.values())[-1]))[np.asarray(lifted, bool)]
+        tol = "" if tolerance is None else f" (> {1e3 * tolerance:g} mm)"
+        ax.plot(q[:, 0], q[:, 1], "o", mfc="none", mec="#1a6e1a", ms=3.5, zorder=9,
+                label=f"plan: towel lifted{tol}")
+    first = xy(list(paths.values())[0][0])[0]
+    ax.annotate("start", first, xytext=(6, 6), textcoords="offset points", fontsize=8)
+    lo, hi = allp.min(axis=0) - 0.03, allp.max(axis=0) + 0.03
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(max(lo[1], t.x_range[0] - 0.01), hi[1])
+    ax.set_aspect("equal")
+    ax.set_facecolor("#e9dcc9")
+    ax.set_xlabel("$-y$ (m): robot's right is to the right")
+    ax.set_ylabel("$x$ (m): forward, away from the robot")
+    ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def towel_height_figure(curves: dict, wipe=None, tolerance=None, dt=None, blocked=None) -> Figure:
+    """The towel point's height above the table top over the aligned time.
+
+    Parameters
+    ----------
+    curves : dict of str to (ndarray (K,), ndarray (K,))
+        Per label: aligned slots and heights above the table top, metres (e.g. the guiding path
+        and the MC-RRM plan); ``"guiding path"`` is drawn dashed grey, ``"MC-RRM plan"`` green.
+    wipe : slice, optional
+        The wiping section, shaded.
+    tolerance : float, optional
+        The on-table tolerance, metres, drawn as a band around the table surface.
+    dt : float, optional
+        Seconds per slot (adds a top axis in seconds).
+    blocked : ndarray of bool, shape (T,), optional
+        Slots where the guiding path collides, shaded red.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    style = {"guiding path": dict(color="#222222", lw=1.2, ls="--", zorder=6),
+             "MC-RRM plan": dict(color="#2ca02c", lw=2.2, ls="-", zorder=4)}
+    fig = Figure(figsize=(8.0, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.3, 1.0]})
+    for j, ax in enumerate(axes):
+        if wipe is not None:
+            ax.axvspan(wipe.start - 0.5, wipe.stop - 0.5, color="#999999", alpha=0.15, lw=0,
+                       label="wiping section")
+        if tolerance is not None:
+            ax.axhspan(-1e3 * tolerance, 1e3 * tolerance, color="#7a5a3a", alpha=0.18, lw=0,
+                       label=f"on the table (±{1e3 * tolerance:g} mm)")
+        if blocked is not None:
+            _shade_slots(ax, blocked, label="guiding path in collision")
+        ax.axhline(0.0, color="#7a5a3a", lw=1.0, label="table surface")
+        for label, (s, h) in curves.items():
+            ax.plot(np.asarray(s), 1e3 * np.asarray(h), label=label,
+                    **style.get(label, dict(lw=1.3, zorder=5)))
+        ax.set_xlabel("aligned time slot")
+    axes[0].set_ylabel("towel point above the table top (mm)")
+    axes[0].set_title("whole motion", fontsize=10)
+    if wipe is not None:
+        pad = max(5, (wipe.stop - wipe.start) // 20)
+        axes[1].set_xlim(wipe.start - pad, wipe.stop + pad)
+        hs = [1e3 * np.asarray(h)[(np.asarray(s) >= wipe.start) & (np.asarray(s) < wipe.stop)]
+              for s, h in curves.values()]
+        top = max([float(x.max()) for x in hs if x.size] + [5.0])
+        axes[1].set_ylim(-max(10.0, 1e3 * (tolerance or 0) * 2), top * 1.1 + 2)
+    axes[1].set_title("the wiping section", fontsize=10)
+    if dt is not None:
+        sec = axes[0].secondary_xaxis("top", functions=(lambda s: s * dt, lambda x: x / dt))
+        sec.set_xlabel("aligned time (s)", fontsize=8)
+    axes[0].legend(fontsize=7, loc="lower center")
+    return fig
+
+
+def loop_plans_figure(problem, plans: dict, obstacles, titles=None) -> Figure:
+    """The looping 2-D problem: each plan drawn over the guiding path, both coloured by slot.
+
+    A plan whose slots agree with the guide shows the same colour as the guide where it runs
+    beside it; a plan that jumps in time shows late colours on the early part of the path.
+
+    Parameters
+    ----------
+    problem : dgmp.mcrrm.PlanningProblem
+        A 2-D problem (e.g. ``dgmp.planar.hairpin_problem()``).
+    plans : dict of str -> dgmp.mcrrm.Plan
+        Solved plans, one panel each, in order.
+    obstacles : sequence of ndarray, shape (V_i, 2)
+        Polygons, for drawing.
+    titles : sequence of str, optional
+        Panel titles; default the dictionary keys.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Polygon
+
+    if problem.dim != 2:
+        raise ValueError(f"problem: loop_plans_figure needs a 2-D problem, got D={problem.dim}")
+    titles = list(plans) if titles is None else list(titles)
+    n = len(plans)
+    fig = Figure(figsize=(3.6 * n + 0.8, 3.9), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, n))
+    norm = Normalize(0, problem.T - 1)
+    cmap = "viridis"
+    g = problem.guide
+    for ax, (key, plan), title in zip(axes, plans.items(), titles):
+        for P in obstacles:
+            ax.add_patch(Polygon(np.asarray(P), closed=True, facecolor="#2e9d3a", alpha=0.45,
+                                 edgecolor="#2e9d3a", zorder=1))
+        ax.scatter(g[:, 0], g[:, 1], c=np.arange(problem.T), cmap=cmap, norm=norm, s=9,
+                   alpha=0.35, zorder=2, label="guiding path")
+        if plan.solved:
+            seg = np.stack([plan.q[:-1], plan.q[1:]], axis=1)
+            lc = LineCollection(seg, cmap=cmap, norm=norm, linewidths=2.6, zorder=4)
+            lc.set_array(plan.t[1:])
+            ax.add_collection(lc)
+            if len(plan.path_nodes) and len(plan.node_times):
+                X = plan.nodes[plan.path_nodes]
+                ax.scatter(X[:, 0], X[:, 1], c=plan.node_times[plan.path_nodes], cmap=cmap,
+                           norm=norm, s=14, edgecolors="k", linewidths=0.4, zorder=5)
+        ax.plot(*g[0], "ko", ms=5, zorder=6)
+        ax.plot(*g[-1], "k*", ms=9, zorder=6)
+        ax.set_xlim(problem.lower[0], problem.upper[0])
+        ax.set_ylim(problem.lower[1], problem.upper[1])
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("$x_1$")
+    axes[0].set_ylabel("$x_2$")
+    from matplotlib.cm import ScalarMappable
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes), shrink=0.8,
+                 label="time slot t")
+    return fig
+
+
+def time_index_figure(problem, plans: dict, colors: dict | None = None) -> Figure:
+    """Time alignment along each plan: slot against distance travelled, and the lag per slot.
+
+    Left: the slot of every executed configuration against the C-space distance travelled so
+    far; the guiding path itself is the dashed reference. A time jump (one edge spanning many
+    slots while the configuration barely moves) is a near-vertical rise. Right: the distance
+    from each executed configuration to the guide point of its own slot.
+
+    Parameters
+    ----------
+    problem : dgmp.mcrrm.PlanningProblem
+    plans : dict of str -> dgmp.mcrrm.Plan
+        Solved plans (any dimension).
+    colors : dict of str -> colour, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = Figure(figsize=(10.0, 3.8), layout="constrained")
+    ax, bx = fig.subplots(1, 2)
+    g = problem.guide
+    sg = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g, axis=0), axis=1))])
+    ax.plot(sg, np.arange(problem.T), "k--", lw=1.0, label="guiding path")
+    for i, (name, plan) in enumerate(plans.items()):
+        if not plan.solved:
+            continue
+        c = None if colors is None else colors.get(name)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(plan.q, axis=0), axis=1))])
+        line, = ax.plot(s, plan.t, lw=1.8, color=c, label=name)
+        lag = np.linalg.norm(plan.q - g[plan.t], axis=1)
+        bx.plot(plan.t, lag, lw=1.4, color=line.get_color(), label=name)
+    ax.set_xlabel("distance travelled in C-space (joint units)")
+    ax.set_ylabel("time slot t")
+    ax.legend(fontsize=8)
+    bx.set_xlabel("time slot t")
+    bx.set_ylabel(r"$|q(t) - \mathrm{guide}[t]|$ (joint units)")
+    bx.legend(fontsize=8)
+    return fig
+
+
+def convergence_seconds(plans: dict, budget: float | None = None, floor: float | None = None,
+                        colors: dict | None = None, title: str | None = None) -> Figure:
+    """Best path cost against wall-clock seconds for several anytime planners on one case.
+
+    Each plan's ``history`` (samples or iterations, best cost, seconds) is drawn as a step
+    function from its first solution to its end; a planner that never found a path is listed
+    in the legend as "no path".
+
+    Parameters
+    ----------
+    plans : dict of str to dgmp.mcrrm.Plan
+        Label -> plan (MC-RRM, the OMPL planners of ``dgmp.peers``, ...).
+    budget : float, optional
+        The wall-clock budget, seconds (a vertical line).
+    floor : float, optional
+        A lower bound of every path's cost (e.g. the guiding path's cost; a dashed line).
+    colors : dict of str to colour, optional
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not plans:
+        raise ValueError("plans: expected at least one plan")
+    fig = Figure(figsize=(6.8, 4.2), layout="constrained")
+    ax = fig.subplots()
+    for k, (label, plan) in enumerate(plans.items()):
+        color = (colors or {}).get(label, f"C{k}")
+        hist = [h for h in plan.history if np.isfinite(h[1])]
+        if not plan.solved or not hist:
+            ax.plot([], [], color=color, lw=2.0, label=f"{label}: no path")
+            continue
+        s = np.array([max(h[2], 1e-3) for h in hist] + [max(plan.seconds, 1e-3)])
+        c = np.array([h[1] for h in hist] + [hist[-1][1]])
+        ax.step(s, c, where="post", color=color, lw=2.0,
+                label=f"{label}: {plan.cost:.4g} at {plan.seconds:.1f} s")
+        ax.plot(s[:1], c[:1], "o", color=color, ms=5)
+    if budget is not None:
+        ax.axvline(budget, color="0.4", lw=1.0, ls=":", label=f"budget {budget:g} s")
+    if floor is not None:
+        ax.axhline(floor, color="k", lw=1.0, ls="--", label="guiding path (lower bound)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall-clock seconds")
+    ax.set_ylabel("best path cost")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
     return fig

@@ -47,7 +47,8 @@ __all__ = [
     "sugar_cases", "write_cases", "read_cases",
     "SUGAR_BOWL_RADIUS", "SUGAR_APPROACH", "SUGAR_DIP", "SUGAR_SCOOP", "SUGAR_ABOVE_CUP",
     "SUGAR_POUR", "spoon_pose_targets", "sugar_keyframes", "sample_sugar_scene",
-    "cleaning_keyframes",
+    "cleaning_keyframes", "CLEANING_CASE_SEED", "CLEANING_BOWL",
+    "CLEANING_BOWL_OFFSET", "cleaning_case",
 ]
 
 TABLE = Table()
@@ -790,3 +791,67 @@ def cleaning_keyframes(scene: Scene, approach_height: float = 0.06, retreat_heig
     up = np.array([0.0, 0.0, 1.0])
     return {"above_start": wipe[0] + approach_height * up, "wipe": wipe,
             "above_end": wipe[-1] + retreat_height * up}
+
+
+# ---------------------------------------------------------------------------
+# The table-cleaning test scene (Sec. 4, Fig. 9: "During task execution, a new obstacle was put
+# on the table").
+
+CLEANING_CASE_SEED = 9
+"""Seed of the optional jitter of :func:`cleaning_case` (Fig. 9 of the paper)."""
+CLEANING_BOWL = {"radius": 0.03, "height": 0.04}
+"""The cleaning task's novel bowl (bounding cylinder, metres): 6 cm across, 4 cm tall, sized to
+the 16 x 10 cm S of :func:`wipe_curve` (the sugar bowl would cover most of the S)."""
+CLEANING_BOWL_OFFSET = (0.035, 0.0)
+"""Shift of the bowl from the middle of the S, metres: 3.5 cm away from the robot, so that it
+stands across the middle crossing of the S (the towel's centre, 2.2 cm above its bottom point,
+cannot pass there low) with the rest of the S free on the robot's side."""
+
+
+def cleaning_case(radius: float = CLEANING_BOWL["radius"], height: float = CLEANING_BOWL["height"],
+                  along: float = 0.5, offset=CLEANING_BOWL_OFFSET, jitter: float = 0.0,
+                  seed: int = CLEANING_CASE_SEED, scene: Scene | None = None) -> Scene:
+    """The cleaning scene with a bowl (its bounding cylinder) standing across the S-shaped wipe.
+
+    The bowl's centre is the point of :func:`wipe_curve` at the fraction ``along`` of the
+    wipe (0.5: the middle of the S, where the wiping path crosses the table landmark), moved
+    by ``offset`` and by a uniform draw from a disc of diameter ``jitter`` (seeded).
+
+    Parameters
+    ----------
+    radius, height : float
+        The bowl's bounding cylinder, metres (default :data:`CLEANING_BOWL`; the ``"bowl"``
+        preset is the sugar bowl, 12.4 cm across, nearly as wide as the whole S).
+    along : float
+        Where on the wipe, as a fraction of its points, 0 to 1.
+    offset : array_like, shape (2,)
+        Shift of the centre on the table (x, y), metres.
+    jitter : float
+        Diameter of the disc of the random shift, metres (0: none).
+    seed : int
+        Seed of the random shift.
+    scene : Scene, optional
+        The scene to add the obstacle to (default the nominal cleaning scene).
+
+    Returns
+    -------
+    Scene
+    """
+    if not (np.isfinite(along) and 0.0 <= along <= 1.0):
+        raise ValueError(f"along: expected a number in [0, 1], got {along!r}")
+    if not (np.isfinite(jitter) and jitter >= 0):
+        raise ValueError(f"jitter: expected a finite number >= 0, got {jitter!r}")
+    base = nominal_scene("cleaning") if scene is None else scene
+    n = 1001
+    xy = wipe_curve(base, n)[int(round(along * (n - 1))), :2] + np.asarray(offset, float)
+    if jitter > 0:
+        rng = np.random.default_rng(seed)
+        r = 0.5 * jitter * np.sqrt(rng.uniform())        # uniform over the disc's area
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        xy = xy + r * np.array([np.cos(a), np.sin(a)])
+    for name, value in (("radius", radius), ("height", height)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: expected a positive number, got {value!r}")
+    x, y = np.round(xy, 4) + 0.0
+    return base.with_obstacles(Obstacle("cylinder", Pose([x, y, base.table.height + height / 2]),
+                                        {"radius": float(radius), "height": float(height)}, "bowl"))

@@ -138,3 +138,27 @@ def test_prm_lazy_and_eager_agree(problem):
     assert [h[:2] for h in lazy.history] == [h[:2] for h in eager.history]
     assert densely_free(problem, lazy.q)
     assert lazy.stats.segments_checked < eager.stats.segments_checked / 10
+
+
+def test_rrt_through_via_slots_passes_each_free_guide_point_at_its_slot(gap_problem):
+    """With via slots RRT visits those guide points (or the nearest free one) at their slots."""
+    T = gap_problem.T
+    via = (T // 5, T // 2, 4 * T // 5)
+    plan = plan_rrt(gap_problem, RRTOptions(max_samples=20_000, via=via), rng=3)
+    assert plan.solved and well_formed(gap_problem, plan) and densely_free(gap_problem, plan.q)
+    free = ~gap_problem.in_collision(gap_problem.guide)
+    for v in via:
+        slot = v if free[v] else int(np.flatnonzero(free)[np.argmin(np.abs(np.flatnonzero(free) - v))])
+        hits = np.flatnonzero(plan.t == slot)
+        assert hits.size and np.allclose(plan.q[hits], gap_problem.guide[slot])
+    assert plan.cost == pytest.approx(trajectory_cost(gap_problem, plan.q, plan.t))
+
+
+def test_rrt_via_refuses_bad_slots(problem):
+    """Via slots must be increasing integers strictly inside the time axis."""
+    with pytest.raises(ValueError, match="via"):
+        RRTOptions(via=(10, 5))
+    with pytest.raises(ValueError, match="via"):
+        RRTOptions(via=(2.5,))
+    with pytest.raises(ValueError, match="via"):
+        plan_rrt(problem, RRTOptions(via=(0, 10)), rng=0)

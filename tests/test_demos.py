@@ -354,3 +354,64 @@ def test_grains_stay_in_a_level_tray_and_spill_from_a_tipped_one(sugar):
     assert tilt > 60 and r.spilled_fraction > 0.05                 # judged a spill
     tilt, r = out[120.0]                                            # the wrist at its limit
     assert tilt > 80 and r.spilled_fraction > 0.5 and r.cup_fraction < 0.5
+
+
+# --- keyframes and reach ---------------------------------------------------------------------
+
+def test_vectorised_spoon_targets_match_the_single_pose_version():
+    """tasks.spoon_pose_targets on N poses equals tasks.spoon_targets pose by pose."""
+    rng = np.random.default_rng(0)
+    P = np.column_stack([rng.uniform(0.1, 0.4, (20, 3)), rng.uniform(-np.pi, np.pi, (20, 3))])
+    pts, up = tasks.spoon_pose_targets(P)
+    for i, p in enumerate(P):
+        one_pts, one_up = tasks.spoon_targets(p[:3], *p[3:])
+        assert np.allclose(pts[i], one_pts, atol=1e-12) and np.allclose(up[i], one_up, atol=1e-12)
+    d = pts[:, 1] - pts[:, 0]
+    assert np.allclose(np.linalg.norm(d, axis=1), robot.SPOON_LENGTH)   # rigid handle
+    assert np.allclose(np.linalg.norm(up, axis=1), 1.0)
+    assert np.allclose((d * up).sum(axis=1), 0.0, atol=1e-12)             # normal ⟂ handle
+
+
+def test_sugar_keyframes_sit_where_the_task_says():
+    """Dip below the bowl's rim, lift level above it, carry via between bowl and cup, pour at the cup."""
+    scene = tasks.nominal_scene("sugar")
+    k = tasks.sugar_keyframes(scene, np.radians(5.0), np.radians(55.0), np.radians(55.0),
+                              carry_height=0.12)
+    bowl, cup = scene.landmarks["bowl"].position, scene.landmarks["cup"].position
+    vessels = {v.name: (v, pose) for v, pose in scene.vessels()}
+    bowl_v, cup_v = vessels["bowl"][0], vessels["cup"][0]
+    rim = bowl[2] + bowl_v.height
+    assert k["dip"][2] < rim and np.hypot(*(k["dip"][:2] - bowl[:2])) < bowl_v.radius
+    assert k["lift"][2] > rim and k["lift"][4] == pytest.approx(0.0) and k["lift"][5] == 0.0
+    mid = 0.5 * (bowl + cup)
+    assert np.allclose(k["carry"][:2], mid[:2]) and k["carry"][2] == pytest.approx(
+        scene.table.height + 0.12)
+    # pouring, the tip reaches over the cup's rim (within 1 cm of it) and stays above it
+    assert np.hypot(*(k["pour"][:2] - cup[:2])) < cup_v.radius + 0.01
+    assert k["pour"][2] > cup[2] + cup_v.height
+    assert abs(k["pour"][5]) > np.radians(60)                                # the tray rolled over
+    assert k["above_cup"][4] == 0.0 and k["above_cup"][5] == 0.0              # level above the cup
+
+
+def test_the_bowl_is_reachable_all_over_its_placement_disc():
+    """Bowl placements at the rim of the demonstrations' disc still have feasible scoop headings."""
+    rng = np.random.default_rng(1)
+    base = tasks.nominal_scene("sugar")
+    nominal = tasks.NOMINAL_BOWL.position
+    for a in np.radians([0.0, 90.0, 180.0, 270.0]):
+        xy = nominal[:2] + tasks.SUGAR_BOWL_RADIUS * np.array([np.cos(a), np.sin(a)])
+        scene = base.with_landmark("bowl", Pose([*xy, nominal[2]]))
+        assert len(demos.bowl_headings(scene, rng)) > 0, np.degrees(a)
+
+
+def test_demonstrations_accelerate_the_spoon_less_than_the_execution_limit(sugar):
+    """The executed plans' tool-acceleration cap (planning.MAX_TOOL_ACCEL) is above what the
+    demonstrator did (smoothed over 0.2 s), so it never asks for gentler motion than taught."""
+    from scipy.signal import savgol_filter
+
+    from dgmp import planning
+
+    for d in sugar:
+        P = robot.tool_points(d.q, "spoon").reshape(len(d.q), -1)
+        a = savgol_filter(P, 11, 3, deriv=2, delta=d.t[1] - d.t[0], axis=0).reshape(len(P), -1, 3)
+        assert np.linalg.norm(a, axis=2).max() < planning.MAX_TOOL_ACCEL, d.name

@@ -241,3 +241,31 @@ def test_evaluate_rejects_malformed_trajectories(carry):
         ev.evaluate(scene, t, q[:, :5], grains=0)
     with pytest.raises(ValueError, match="grains"):
         ev.evaluate(scene, t, q, grains=-1)
+
+
+# --- how a plan passes the obstacle (Figure 8) -----------------------------------------------
+
+def test_obstacle_passage_tells_over_from_beside(carry):
+    """A low box under the carry is passed over (tip above its top); a jar moved aside, beside."""
+    _, q = carry
+    tip = robot.tool_points(q, "spoon")[:, -1]
+    mid = tip[len(tip) // 2]
+    table = tasks.nominal_scene("sugar").table.height
+    low = Obstacle("box", Pose([mid[0], mid[1], table + 0.01]), {"extents": [0.04, 0.04, 0.02]},
+                   "low box")
+    over = ev.obstacle_passage(tasks.nominal_scene("sugar").with_obstacles(low), q)[0]
+    assert over["kind"] == "above" and over["over"][len(q) // 2]
+    assert 0 < over["height_above_m"] < mid[2] - table
+    aside = pf.jar_scene((mid[0] + 0.12, mid[1]))
+    side = ev.obstacle_passage(aside, q)[0]
+    assert side["kind"] == "side" and not side["over"].any() and side["distance_m"] > 0.05
+    assert np.isnan(side["height_above_m"])
+
+
+def test_obstacle_footprint_and_top_of_a_cylinder():
+    """An upright cylinder's footprint is its circle and its top is centre + height/2."""
+    jar = tasks.obstacle("jar", (0.3, 0.0))
+    fp = ev.obstacle_footprint(jar)
+    r = np.linalg.norm(fp - jar.pose.position[:2], axis=1)
+    assert np.allclose(r, jar.size["radius"])
+    assert ev.obstacle_top(jar) == pytest.approx(jar.pose.position[2] + jar.size["height"] / 2)

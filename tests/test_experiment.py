@@ -290,10 +290,32 @@ def test_claim_mcrrm_succeeds_where_mean_collides_and_rrt_spills():
     m = model_mod.learn(ds)
     cases = [c for c in tasks.read_cases(CASES / "sugar.json") if c[0] in CLAIM_CASES]
     df = ex.run(cases, m, methods=("mcrrm", "mean", "rrt"), jobs=1, progress=False,
-                scoop_slot=ev.scoop_end_slot(m, ds))
+                scoop_slot=ev.scoop_end_slot(m, ds), demos=ds)    # RRT through the key poses
     row = df.set_index(["case", "method"])
     for cid in CLAIM_CASES:
         assert row.loc[(cid, "mcrrm"), "feasible"]
         assert row.loc[(cid, "mcrrm"), "success"], row.loc[(cid, "mcrrm"), "status"]
         assert row.loc[(cid, "mean"), "collided"], row.loc[(cid, "mean"), "status"]
         assert row.loc[(cid, "rrt"), "status"] == "spilled"
+
+
+def test_saved_plan_round_trips(tmp_path):
+    """save_plan writes the timed and aligned trajectories and a subsample of the samples."""
+    from dgmp.mcrrm import Plan
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (5, 6))
+    samples = rng.uniform(-1, 1, (ex.SAVED_SAMPLES + 10, 6))
+    plan = Plan(q=q, t=np.arange(5), cost=12.5, status="solved", history=[], samples=123,
+                seconds=1.5, method="test", nodes=q, edges=np.zeros((0, 2), int),
+                component=np.full(5, -1), sample_points=samples)
+    t_exec = 0.02 * np.arange(9)
+    q_exec = rng.uniform(-1, 1, (9, 6))
+    path = ex.save_plan(tmp_path / "c-mcrrm.npz", plan, t_exec, q_exec, 0.1)
+    got = ex.load_plan(path)
+    assert np.array_equal(got["t"], t_exec) and np.array_equal(got["q"], q_exec)
+    assert np.array_equal(got["path_q"], q) and np.array_equal(got["slots"], np.arange(5))
+    assert got["samples"].shape == (ex.SAVED_SAMPLES, 6)
+    assert np.array_equal(got["samples"][[0, -1]], samples[[0, -1]])
+    assert (got["cost"], got["seconds"], got["n_samples"], got["load_time"]) == (12.5, 1.5, 123, 0.1)
+    assert [p.name for p in tmp_path.iterdir()] == ["c-mcrrm.npz"]      # no temporary left

@@ -424,3 +424,33 @@ def test_phase_slots_maps_recorded_phases_onto_the_aligned_axis():
         model.phase_slots(fake, [b, a], "wipe")
     with pytest.raises(ValueError, match="demos: 1 demonstrations"):
         model.phase_slots(fake, [a], "carry")
+
+
+def test_committed_sugar_model_makes_tilt_far_dearer_than_height_mid_carry():
+    """On the committed demonstrations, mid-carry, a 20 deg tilt costs > 5 x a 3 cm raise.
+
+    The middle half of the recorded carry phase only: at the carry's start the demonstrations
+    still differ in how the spoon leaves the bowl and the ratio falls to about 2 (chapter 3).
+    """
+    from pathlib import Path
+
+    from dgmp import demos as demos_mod
+    from dgmp import evaluate
+
+    folder = Path(__file__).resolve().parent.parent / "data" / "demos" / "sugar"
+    ds = demos_mod.load_demonstrations(folder)
+    m = model.learn(ds)
+    a, b = evaluate.phase_slots(m, ds)["carry"]
+    H = m.cost(ds[0].landmarks)
+    from dgmp.guide import guiding_path
+
+    path = guiding_path(H)                                         # argmin H per slot
+    for t in np.linspace(a + (b - a) // 4, b - (b - a) // 4, 5).astype(int):
+        q0 = path[t]
+        hand, tip = robot.tool_points(q0[None], "spoon")[0]
+        axis = np.cross(tip - hand, [0.0, 0.0, 1.0])
+        tilt = Rotation.from_rotvec(np.deg2rad(20.0) * axis / np.linalg.norm(axis))
+        base = H(q0[None], t)[0]
+        d_tilt = H(min_cost_holding(H, t, np.stack([hand, hand + tilt.apply(tip - hand)]), q0)[None], t)[0] - base
+        d_raise = H(min_cost_holding(H, t, np.stack([hand, tip]) + [0, 0, 0.03], q0)[None], t)[0] - base
+        assert d_tilt > 5 * max(d_raise, 0.0), f"slot {t}: tilt {d_tilt:.1f}, raise {d_raise:.1f}"

@@ -437,3 +437,66 @@ def test_pruning_keeps_the_robot_history(jar_problem, jar_plan):
     assert [h[:2] for h in unbounded.history] == [h[:2] for h in jar_plan.history]
     assert unbounded.stats.edges_pruned == 0
     assert unbounded.stats.edges_added == jar_plan.stats.edges_added + jar_plan.stats.edges_pruned
+
+
+def test_stop_threshold_is_the_guide_cost_plus_D_per_slot(model, jar_problem):
+    """stop_threshold = Σ_{t>=1} H(guide_t, t) + (T - 1) · D, D the model's feature dimension."""
+    from dgmp.mcrrm import trajectory_cost
+
+    guide_cost = trajectory_cost(jar_problem, jar_problem.guide, np.arange(T))
+    D = model.mean.shape[1]
+    assert planning.stop_threshold(jar_problem) == pytest.approx(guide_cost + (T - 1) * D)
+    assert planning.stop_threshold(jar_problem, excess=2.0) == pytest.approx(guide_cost + (T - 1) * 2)
+    with pytest.raises(ValueError, match="excess"):
+        planning.stop_threshold(jar_problem, excess=0.0)
+
+
+def test_stopping_rule_never_stops_a_plan_above_the_threshold(jar_problem, full_2k):
+    """With converge_below under every cost reached, the window rule never stops: whole budget."""
+    assert convergence_stop(full_2k.history, 400, 0.01) is not None          # it would stop ...
+    below = 0.5 * min(c for _, c, _ in full_2k.history)
+    assert convergence_stop(full_2k.history, 400, 0.01, below=below) is None  # ... but not here
+    run = planning.plan_problem(jar_problem, "mcrrm", samples=2000, seed=1, converge_window=400,
+                                converge_rtol=0.01, converge_below=below)
+    assert run.samples == 2000 and run.cost == full_2k.cost
+
+
+def test_convergence_stop_with_a_threshold_known_answer():
+    """Only entries at or under the threshold may stop; the window is still required."""
+    h = [(4000, 3e6, 1.0), (14000, 3e6, 2.0), (16000, 45e3, 3.0), (31000, 20e3, 4.0),
+         (42000, 19.9e3, 5.0)]
+    assert convergence_stop(h, 10_000, 0.01) == (14000, 3e6, 2.0)           # the plateau
+    assert convergence_stop(h, 10_000, 0.01, below=25e3) == (42000, 19.9e3, 5.0)
+    assert convergence_stop(h, 10_000, 0.01, below=19e3) is None
+
+
+def test_tool_acceleration_limit_holds_and_only_slows_down(jar_plan, model):
+    """With a tool the timing keeps every sample, is never faster, and caps the tool's acceleration."""
+    dt = model.dt
+    t0, q0 = planning.timed_trajectory(jar_plan, dt)
+    t, q = planning.timed_trajectory(jar_plan, dt, tool="spoon", max_accel=0.5)
+    assert np.array_equal(q, q0) and t[0] == 0.0
+    assert np.all(np.diff(t) >= dt * (1 - 1e-12))                      # never faster
+    P = robot.tool_points(q, "spoon").reshape(len(q), -1)
+    u = np.diff(P, axis=0) / np.diff(t)[:, None]
+    u = np.vstack([np.zeros((1, u.shape[1])), u, np.zeros((1, u.shape[1]))]).reshape(-1, 2, 3)
+    tau = np.diff(t)
+    span = 0.5 * (np.concatenate([[0.0], tau]) + np.concatenate([tau, [0.0]]))
+    accel = np.linalg.norm(np.diff(u, axis=0), axis=2).max(axis=1) / span
+    assert accel.max() <= 0.5 * (1 + 1e-6)
+    loose_t, _ = planning.timed_trajectory(jar_plan, dt, tool="spoon", max_accel=50.0)
+    assert t[-1] > loose_t[-1] >= t0[-1]                                # a lower limit is slower
+
+
+def test_limit_tool_acceleration_known_answer():
+    """A tool point crossing d in two equal steps from rest to rest needs 2 sqrt(d / a) seconds."""
+    q = np.tile(robot.REST_Q, (3, 1))
+    q[:, 0] += [0.0, 0.05, 0.1]                      # hip pitch: the points move on an arc
+    P = robot.tool_points(q, "spoon")
+    tau = planning.limit_tool_acceleration(q, np.full(2, 1e-3), "spoon", max_accel=1.0)
+    step = np.linalg.norm(np.diff(P, axis=0), axis=2).max(axis=1)    # per step, the faster point
+    # rest -> u over tau/2, u -> u' at the middle sample, u' -> rest: the binding ends give
+    # |u| = a tau / 2, i.e. tau = sqrt(2 d / a) for each step of length d
+    assert np.allclose(tau, np.sqrt(2 * step / 1.0), rtol=1e-3)
+    with pytest.raises(ValueError, match="max_accel"):
+        planning.limit_tool_acceleration(q, np.full(2, 0.1), "spoon", max_accel=0.0)
