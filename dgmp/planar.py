@@ -153,15 +153,19 @@ def planar_problem(T: int = 100, obstacles: Sequence[np.ndarray] | None = None,
     PlanningProblem
         With ``lower = (0, 0)``, ``upper = (1, 1)``.
     """
+    guide = guide_curve(T, height)
+    return _unit_square_problem(guide, guide_covariances(guide, std_along, std_across),
+                                (DEFAULT_OBSTACLE,) if obstacles is None else obstacles, floor)
+
+
+def _unit_square_problem(guide, cov, obstacles, floor: float) -> PlanningProblem:
+    """The 2-D problem on the unit square: Mahalanobis cost to the guide, polygon obstacles."""
     if not floor > 0:
         raise ValueError(f"floor: must be > 0, got {floor}")
-    polygons = [np.asarray(P, dtype=float) for P in
-                ((DEFAULT_OBSTACLE,) if obstacles is None else obstacles)]
+    polygons = [np.asarray(P, dtype=float) for P in obstacles]
     for i, P in enumerate(polygons):
         if P.ndim != 2 or P.shape[1] != 2 or len(P) < 3:
             raise ValueError(f"obstacles[{i}]: expected shape (V>=3, 2), got {P.shape}")
-    guide = guide_curve(T, height)
-    cov = guide_covariances(guide, std_along, std_across)
     return PlanningProblem(
         lower=np.zeros(2), upper=np.ones(2), guide=guide, guide_cov=cov,
         cost=MahalanobisCost(guide, cov, floor), in_collision=PolygonCollision(polygons),
@@ -375,19 +379,10 @@ def hairpin_problem(T: int = 200, obstacles: Sequence[np.ndarray] | None = None,
     PlanningProblem
         On the unit square; start (0.15, 0.3), goal (0.15, 0.7).
     """
-    if not floor > 0:
-        raise ValueError(f"floor: must be > 0, got {floor}")
-    polygons = [np.asarray(P, dtype=float) for P in
-                ((HAIRPIN_OBSTACLE,) if obstacles is None else obstacles)]
-    for i, P in enumerate(polygons):
-        if P.ndim != 2 or P.shape[1] != 2 or len(P) < 3:
-            raise ValueError(f"obstacles[{i}]: expected shape (V>=3, 2), got {P.shape}")
     guide = hairpin_curve(T)
     cov = guide_covariances(guide, std_along, (std_across, std_across))
-    return PlanningProblem(
-        lower=np.zeros(2), upper=np.ones(2), guide=guide, guide_cov=cov,
-        cost=MahalanobisCost(guide, cov, floor), in_collision=PolygonCollision(polygons),
-        edge_free=PolygonEdges(polygons))
+    return _unit_square_problem(guide, cov,
+                                (HAIRPIN_OBSTACLE,) if obstacles is None else obstacles, floor)
 
 
 def time_grid_optimum(problem: PlanningProblem, n: int = 101, radius: float = 0.03) -> Plan:
