@@ -193,7 +193,7 @@ def bench_plan(n: int | None = None, seed: int = 0, demos: str | Path | None = N
         ``model`` (what H was learned from), ``samples``, ``seed``, ``obstacles`` (where each
         preset stands, ``tasks.SUGAR_BLOCKING_SPOTS``), ``stopping_rule``, ``paper_seconds``,
         and ``results``: ``{scene: {method: figures}}`` for scenes ``none``, ``jar``,
-        ``canister`` and methods ``mcrrm``, ``prm``, with the figures of
+        ``canister`` and methods ``mcrrm``, ``mcrrm-repair`` (ours), ``prm``, with the figures of
         :func:`dgmp.planning.anytime_benchmark` (``first_solution_s``, ``converged_s``,
         ``samples_per_s``, ``cost_1k``, ``cost_10k``, ``cost_100k``, ``stop_cost``, ...).
     """
@@ -218,7 +218,8 @@ def bench_plan(n: int | None = None, seed: int = 0, demos: str | Path | None = N
     scenes.update({name: base.with_obstacles(tasks.obstacle(name, spots[name]))
                    for name in ("jar", "canister")})
     t0 = time.perf_counter()
-    results = planning.anytime_benchmark(m, scenes, ("mcrrm", "prm"), samples=samples, seed=seed)
+    results = planning.anytime_benchmark(m, scenes, ("mcrrm", "mcrrm-repair", "prm"),
+                                         samples=samples, seed=seed)
     mc = {k: results[k]["mcrrm"] for k in scenes}
     free_s = mc["none"]["stop_plan_s"]
     stops = [mc[k]["stop_plan_s"] for k in ("jar", "canister")]

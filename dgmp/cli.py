@@ -174,7 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, required=True, help="model file from 'dgmp learn'")
     p.add_argument("--scene", type=Path, required=True, help="scene JSON file")
     p.add_argument("--out", type=Path, required=True, help="plan CSV to write")
-    p.add_argument("--method", choices=("mcrrm", "prm", "rrt", "mean", "ompl-rrtstar",
+    p.add_argument("--method", choices=("mcrrm", "mcrrm-repair", "prm", "rrt", "mean",
+                                        "ompl-rrtstar",
                                         "ompl-informedrrtstar", "ompl-sorrtstar",
                                         "ompl-bitstar", "ompl-prmstar", "dmp"),
                    default="mcrrm")
@@ -209,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=("sugar",), default="sugar")
     p.add_argument("--cases", type=Path, required=True, help="case-set JSON file")
     p.add_argument("--out", type=Path, required=True, help="results CSV to write")
-    p.add_argument("--methods", nargs="+", choices=("mcrrm", "prm", "rrt", "mean", "dmp"),
+    p.add_argument("--methods", nargs="+",
+                   choices=("mcrrm", "mcrrm-repair", "prm", "rrt", "mean", "dmp"),
                    default=["mcrrm", "mean", "rrt"])
     p.add_argument("--samples", type=int, default=100_000, help="sample budget (default 100000)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")

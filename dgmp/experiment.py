@@ -45,6 +45,7 @@ from dgmp.collision import Checker
 from dgmp.scene import atomic_write_text
 
 __all__ = ["COLUMNS", "METHODS", "CONVERGE_WINDOW", "blocking_spots", "case_seed", "run_case",
+           "with_feasibility",
            "run", "write_results", "read_results", "summarize"]
 
 COLUMNS = ("case", "method", "feasible", "success", "spilled_fraction", "min_clearance_m",
@@ -206,7 +207,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             s = case_seed(seed, case_id, method)
             try:
                 options = ({"converge_window": converge_window}
-                           if method in ("mcrrm", "prm") else {})
+                           if method in ("mcrrm", "mcrrm-repair", "prm") else {})
                 if method == "dmp":       # a peer LfD method, not a sampling planner
                     from dgmp import dmp
 
@@ -535,6 +536,26 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out).set_index("method")
 
 
+def with_feasibility(df: pd.DataFrame, reference: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with each case's ``feasible`` taken from another run of the same cases.
+
+    For a run made with ``feasibility_samples=0`` (feasibility unknown) that is to be rated over
+    the same feasible cases as ``reference`` (e.g. chapter 6's ``RESULTS.csv``).
+
+    Raises
+    ------
+    ValueError
+        If a case of ``df`` is not in ``reference``.
+    """
+    verdict = reference.groupby("case")["feasible"].first()
+    missing = sorted(set(df["case"]) - set(verdict.index))
+    if missing:
+        raise ValueError(f"reference: lacks the cases {missing}")
+    out = df.copy()
+    out["feasible"] = out["case"].map(verdict).astype("boolean")
+    return out
+
+
 # ---------------------------------------------------------------------------
 # The paper's figures beside ours (Sec. 4).
 
@@ -547,8 +568,8 @@ PAPER_PLAN_SECONDS = {"no_obstacle": 1.5, "obstacle": 410.0}
 one (100,000 samples)."""
 PAPER_LEARN_SECONDS = 42.0
 """The paper's learning time for the sugar task (Sec. 4)."""
-METHOD_LABELS = {"mcrrm": "DGMP (MC-RRM)", "mean": "mean trajectory", "rrt": "RRT",
-                 "prm": "PRM"}
+METHOD_LABELS = {"mcrrm": "DGMP (MC-RRM)", "mcrrm-repair": "DGMP, repaired guide (ours)",
+                 "mean": "mean trajectory", "rrt": "RRT", "prm": "PRM"}
 """Display names of the methods."""
 
 

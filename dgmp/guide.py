@@ -63,6 +63,38 @@ def _gauss_newton(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return A, g
 
 
+def lm_step(H, x: np.ndarray, t: np.ndarray, mu: np.ndarray):
+    """One projected Levenberg-Marquardt trial per configuration (steps 1-3 of the module docstring).
+
+    Parameters
+    ----------
+    H : CostMetric
+    x : ndarray, shape (N, 6)
+        Configurations within the joint limits, radians.
+    t : ndarray of int, shape (N,)
+    mu : ndarray, shape (N,)
+        Damping of each.
+
+    Returns
+    -------
+    trial : ndarray, shape (N, 6)
+        x + δ projected onto the limits (not yet compared with x).
+    Af : ndarray, shape (N, 6, 6)
+        Gauss-Newton matrix with the active joints replaced by the identity.
+    gf : ndarray, shape (N, 6)
+        Gradient / 2 with the active joints zeroed.
+    """
+    d = x.shape[1]
+    eye = np.eye(d)
+    A, g = _gauss_newton(H, x, t)
+    free = ~_fixed(x, g)                                          # active set (projected Newton)
+    Af = A * (free[:, :, None] & free[:, None, :]) + (~free)[:, :, None] * eye
+    gf = np.where(free, g, 0.0)
+    damp = mu[:, None, None] * (np.einsum("nii->ni", Af)[:, :, None] * eye + 1e-12 * eye)
+    step = -np.linalg.solve(Af + damp, gf[..., None])[..., 0]      # (A + μ diag A) δ = -g
+    return np.clip(x + step, robot.LOWER, robot.UPPER), Af, gf
+
+
 def _fixed(x: np.ndarray, g: np.ndarray, eps: float = 1e-10) -> np.ndarray:
     """Joints held at a limit: on the bound with the descent direction pointing outside."""
     return ((x <= robot.LOWER + eps) & (g > 0)) | ((x >= robot.UPPER - eps) & (g < 0))
@@ -132,19 +164,12 @@ def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
     mu = np.full(T, _MU0)
     running = np.ones(T, bool)
     stalled = np.zeros(T, bool)
-    eye = np.eye(d)
     for _ in range(int(max_iter)):
         idx = np.flatnonzero(running)
         if idx.size == 0:
             break
         xi, ti = x[idx], t_all[idx]
-        A, g = _gauss_newton(H, xi, ti)
-        free = ~_fixed(xi, g)                                     # active set (projected Newton)
-        Af = A * (free[:, :, None] & free[:, None, :]) + (~free)[:, :, None] * eye
-        gf = np.where(free, g, 0.0)
-        damp = mu[idx, None, None] * (np.einsum("nii->ni", Af)[:, :, None] * eye + 1e-12 * eye)
-        step = -np.linalg.solve(Af + damp, gf[..., None])[..., 0]  # (A + μ diag A) δ = -g
-        trial = np.clip(xi + step, lo, hi)
+        trial, Af, gf = lm_step(H, xi, ti, mu[idx])
         new = H(trial, ti)
         better = new < cost[idx]
         x[idx[better]] = trial[better]

@@ -1481,7 +1481,8 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
         ``time.perf_counter()`` when planning started.
     return_if_solved_at_zero : bool
         Return as soon as the first Dijkstra (before any sample) finds a path (MC-RRM's free
-        guiding path).
+        guiding path) costing at most ``options.converge_below`` (when set; the paper's free
+        guide always does, a guide repaired around an obstacle need not).
 
     Returns
     -------
@@ -1521,8 +1522,9 @@ def run_anytime(problem: PlanningProblem, roadmap: Roadmap, grow: Callable[[int]
                 if o.converge_window is not None:
                     converged = ((o.converge_below is None or best <= o.converge_below)
                                  and has_converged(history, o.converge_window, o.converge_rtol))
-            if samples == 0 and return_if_solved_at_zero and np.isfinite(best):
-                done = True
+            if (samples == 0 and return_if_solved_at_zero and np.isfinite(best)
+                    and (o.converge_below is None or best <= o.converge_below)):
+                done = True  # a free guide that is plausible (a repaired one may not be)
         if done or converged:
             break
         B = min(batch_size(samples), checkpoints[0] - samples)

@@ -72,10 +72,15 @@ Choices the paper leaves open
   drawn from the learned Gaussians, so the threshold admits any plan that is, on average over
   its slots, as likely under the model as a typical demonstration; a plan above it runs on to
   the sample budget. ``converge_below=None`` drops the condition.
+* **Method ``"mcrrm-repair"`` (ours, beyond the paper).** MC-RRM with the time-monotone
+  alignment ``time_rule="parent"`` (``dgmp.mcrrm``, chapter 9) from the guiding path repaired
+  around the obstacles (:func:`repaired_problem`, ``dgmp.repair``). The paper's ``"mcrrm"`` is
+  unchanged; chapter 6 runs it, chapter 9 runs both on the 27 sugar cases.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tempfile
@@ -91,10 +96,11 @@ from dgmp.guide import guiding_path
 from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, plan_mcrrm,
                         trajectory_cost)
 from dgmp.model import TaskModel
+from dgmp.repair import RepairOptions, repair_guide
 
 __all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "CONVERGE_WINDOW",
            "CONVERGE_RTOL", "MAX_TOOL_ACCEL", "limit_tool_acceleration", "stop_threshold", "FlooredCost", "JointTermBound", "CheckerCollision", "CheckerEdges",
-           "build_problem", "plan", "plan_problem", "timed_trajectory", "anytime_figures",
+           "build_problem", "repaired_problem", "plan", "plan_problem", "timed_trajectory", "anytime_figures",
            "anytime_benchmark", "write_plan_csv", "read_plan_csv", "CARRY_LANDMARKS",
            "CARRY_KEYFRAMES", "carry_path", "hand_model"]
 
@@ -106,7 +112,7 @@ MAX_JOINT_SPEED = 2.0
 """Joint speed limit of an executed trajectory, rad/s."""
 MAX_TOOL_ACCEL = 3.0
 """Acceleration limit of the tool points in an executed trajectory, m/s² (module docstring)."""
-METHODS = ("mcrrm", "prm", "rrt", "mean", "ompl-rrtstar", "ompl-informedrrtstar",
+METHODS = ("mcrrm", "mcrrm-repair", "prm", "rrt", "mean", "ompl-rrtstar", "ompl-informedrrtstar",
            "ompl-sorrtstar", "ompl-bitstar", "ompl-prmstar")
 """Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
 CONVERGE_WINDOW = 10_000
@@ -288,7 +294,10 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     ----------
     problem : PlanningProblem
     method : str
-        ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"prm"``, ``"rrt"`` or ``"mean"``
+        ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"mcrrm-repair"`` (ours, not the paper's:
+        MC-RRM from the guiding path repaired around the obstacles, :func:`repaired_problem`,
+        with the time-monotone alignment ``time_rule="parent"`` of ``dgmp.mcrrm`` unless
+        ``time_rule`` is given; its time includes the repair), ``"prm"``, ``"rrt"`` or ``"mean"``
         (:mod:`dgmp.baselines`), or an OMPL planner ``"ompl-rrtstar"``, ...
         (:func:`dgmp.peers.plan_method`: ``samples`` caps its iterations, ``seconds`` is its
         wall-clock budget, default ``peers.OMPLOptions.seconds``).
@@ -325,18 +334,56 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
         from dgmp import peers
 
         return peers.plan_method(problem, method, samples, seed, seconds, **options)
-    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm), "prm": (PRMOptions, plan_prm),
-             "rrt": (RRTOptions, plan_rrt)}
+    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm), "mcrrm-repair": (MCRRMOptions, plan_mcrrm),
+             "prm": (PRMOptions, plan_prm), "rrt": (RRTOptions, plan_rrt)}
     kind, run = kinds[method]
     known = set(kind.__dataclass_fields__)
     unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"options: {unknown} are not options of method {method!r} "
                          f"(known: {sorted(known)})")
-    if method in ("mcrrm", "prm"):  # the default stopping rule (module docstring)
+    if method in ("mcrrm", "mcrrm-repair", "prm"):  # the default stopping rule (module docstring)
         options = {"converge_window": CONVERGE_WINDOW, "converge_rtol": CONVERGE_RTOL,
                    "converge_below": stop_threshold(problem), **options}
-    return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
+    if method != "mcrrm-repair":
+        return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
+    options.setdefault("time_rule", "parent")  # nodes aligned near their parent's slot
+    rng = np.random.default_rng(seed)
+    start = perf_counter()
+    repaired = repaired_problem(problem, rng)
+    spent = perf_counter() - start
+    if seconds is not None:
+        seconds = max(seconds - spent, 0.0)
+    result = run(repaired, kind(max_samples=samples, max_seconds=seconds, **options), rng=rng)
+    return dataclasses.replace(result, seconds=result.seconds + spent, method="mcrrm-repair")
+
+
+def repaired_problem(problem: PlanningProblem, rng=0, options: RepairOptions = RepairOptions()
+                     ) -> PlanningProblem:
+    """The same problem with its guiding path repaired around the obstacles (:mod:`dgmp.repair`).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+        A problem of :func:`build_problem` (its cost holds the learned H, its collision
+        callable the scene's checker).
+    rng : numpy.random.Generator or int or None
+        Random source of the repair's seeds.
+    options : dgmp.repair.RepairOptions
+
+    Returns
+    -------
+    PlanningProblem
+        Cost, covariances, limits and collision callables unchanged; ``guide`` the repaired
+        path (free where a free configuration was found).
+    """
+    H = getattr(problem.cost, "H", None)
+    checker = getattr(problem.in_collision, "checker", None)
+    if H is None or checker is None:
+        raise ValueError("problem: guide repair needs a problem of build_problem (a learned "
+                         "cost and a Checker)")
+    guide, _ = repair_guide(H, checker, problem.guide, problem.cov_sqrt, rng, options)
+    return dataclasses.replace(problem, guide=guide)
 
 
 def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
@@ -723,7 +770,8 @@ def anytime_benchmark(model, scenes: dict, methods=("mcrrm", "prm"), samples: in
         n_comp = int(guide_components(problem).max()) + 1
         out[name] = {}
         for method in methods:
-            options = {"converge_window": None} if method in ("mcrrm", "prm") else {}
+            options = ({"converge_window": None} if method in ("mcrrm", "mcrrm-repair", "prm")
+                       else {})
             p = plan_problem(problem, method, samples=samples, seed=seed, **options)
             fig = anytime_figures(p, marks=(1_000, 10_000, 100_000))
             stop = convergence_stop(p.history, window, rtol)

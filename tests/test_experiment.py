@@ -322,3 +322,35 @@ def test_saved_plan_round_trips(tmp_path):
     assert np.array_equal(got["samples"][[0, -1]], samples[[0, -1]])
     assert (got["cost"], got["seconds"], got["n_samples"], got["load_time"]) == (12.5, 1.5, 123, 0.1)
     assert [p.name for p in tmp_path.iterdir()] == ["c-mcrrm.npz"]      # no temporary left
+
+
+REPAIR_CASE = "sugar-05"
+"""A canister case where chapter 6's paper-faithful MC-RRM fails (best plan after 100,000 samples
+cost 1.9 million and poured beside the cup)."""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not DEMOS.is_dir(), reason="data/demos/sugar (the demonstrations) not there yet")
+def test_claim_repaired_guide_with_parent_rule_succeeds_on_a_canister_case():
+    """mcrrm-repair delivers the sugar on the canister case sugar-05 within 30,000 samples."""
+    from dgmp import demos
+    from dgmp import model as model_mod
+
+    ds = demos.load_demonstrations(DEMOS)
+    m = model_mod.learn(ds)
+    cases = [c for c in tasks.read_cases(CASES / "sugar.json") if c[0] == REPAIR_CASE]
+    df = ex.run(cases, m, methods=("mcrrm-repair",), samples=30_000, jobs=1, progress=False,
+                feasibility_samples=0, scoop_slot=ev.scoop_end_slot(m, ds), demos=ds)
+    row = df.iloc[0]
+    assert row["success"], row["status"]
+    assert row["cost"] < 2e5
+
+
+def test_with_feasibility_takes_the_reference_verdicts():
+    ref = pd.DataFrame({"case": ["a", "a", "b"], "method": ["mcrrm", "mean", "mcrrm"],
+                        "feasible": [True, True, False]})
+    df = pd.DataFrame({"case": ["b", "a"], "method": ["x", "x"], "feasible": [None, None]})
+    out = ex.with_feasibility(df, ref)
+    assert list(out["feasible"]) == [False, True] and df["feasible"].isna().all()
+    with pytest.raises(ValueError, match="lacks the cases"):
+        ex.with_feasibility(pd.DataFrame({"case": ["c"], "feasible": [None]}), ref)

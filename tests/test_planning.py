@@ -369,7 +369,7 @@ def test_bench_plan_json(capsys, tmp_path, monkeypatch):
     assert result["benchmark"] == "plan" and result["samples"] == 200
     assert result["model"].startswith("STAND-IN")
     for scene in ("none", "jar", "canister"):
-        for method in ("mcrrm", "prm"):
+        for method in ("mcrrm", "mcrrm-repair", "prm"):
             fig = result["results"][scene][method]
             for key in ("first_solution_s", "converged_s", "samples_per_s", "cost_1k",
                         "cost_10k", "cost_100k"):
