@@ -207,7 +207,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             s = case_seed(seed, case_id, method)
             try:
                 options = ({"converge_window": converge_window}
-                           if method in ("mcrrm", "mcrrm-repair", "prm") else {})
+                           if method in planning.ROADMAP_METHODS else {})
                 if method == "dmp":       # a peer LfD method, not a sampling planner
                     from dgmp import dmp
 

@@ -100,7 +100,8 @@ from dgmp.repair import RepairOptions, repair_guide
 
 __all__ = ["COST_FLOOR", "EDGE_STEP", "MAX_JOINT_SPEED", "METHODS", "CONVERGE_WINDOW",
            "CONVERGE_RTOL", "MAX_TOOL_ACCEL", "limit_tool_acceleration", "stop_threshold", "FlooredCost", "JointTermBound", "CheckerCollision", "CheckerEdges",
-           "build_problem", "repaired_problem", "plan", "plan_problem", "timed_trajectory", "anytime_figures",
+           "build_problem", "repaired_problem", "plan_mcrrm_repaired", "ROADMAP_METHODS", "plan",
+           "plan_problem", "timed_trajectory", "anytime_figures",
            "anytime_benchmark", "write_plan_csv", "read_plan_csv", "CARRY_LANDMARKS",
            "CARRY_KEYFRAMES", "carry_path", "hand_model"]
 
@@ -115,6 +116,8 @@ MAX_TOOL_ACCEL = 3.0
 METHODS = ("mcrrm", "mcrrm-repair", "prm", "rrt", "mean", "ompl-rrtstar", "ompl-informedrrtstar",
            "ompl-sorrtstar", "ompl-bitstar", "ompl-prmstar")
 """Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
+ROADMAP_METHODS = ("mcrrm", "mcrrm-repair", "prm")
+"""The methods that take the stopping rule (``converge_window``, ...)."""
 CONVERGE_WINDOW = 10_000
 """Default stopping rule of the roadmap planners on the robot: the window, samples."""
 CONVERGE_RTOL = 0.01
@@ -334,7 +337,8 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
         from dgmp import peers
 
         return peers.plan_method(problem, method, samples, seed, seconds, **options)
-    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm), "mcrrm-repair": (MCRRMOptions, plan_mcrrm),
+    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm),
+             "mcrrm-repair": (MCRRMOptions, plan_mcrrm_repaired),
              "prm": (PRMOptions, plan_prm), "rrt": (RRTOptions, plan_rrt)}
     kind, run = kinds[method]
     known = set(kind.__dataclass_fields__)
@@ -342,19 +346,42 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     if unknown:
         raise ValueError(f"options: {unknown} are not options of method {method!r} "
                          f"(known: {sorted(known)})")
-    if method in ("mcrrm", "mcrrm-repair", "prm"):  # the default stopping rule (module docstring)
+    if method in ROADMAP_METHODS:  # the default stopping rule (module docstring)
         options = {"converge_window": CONVERGE_WINDOW, "converge_rtol": CONVERGE_RTOL,
                    "converge_below": stop_threshold(problem), **options}
-    if method != "mcrrm-repair":
-        return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
-    options.setdefault("time_rule", "parent")  # nodes aligned near their parent's slot
-    rng = np.random.default_rng(seed)
+    if method == "mcrrm-repair":
+        options.setdefault("time_rule", "parent")  # nodes aligned near their parent's slot
+    return run(problem, kind(max_samples=samples, max_seconds=seconds, **options), rng=seed)
+
+
+def plan_mcrrm_repaired(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
+                        rng: np.random.Generator | int | None = None) -> Plan:
+    """MC-RRM from the guiding path repaired around the obstacles (method ``"mcrrm-repair"``).
+
+    The repair (:func:`repaired_problem`) and the planner draw from one random stream; the
+    repair's time counts in the plan's ``seconds`` and in the ``max_seconds`` budget.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+        A problem of :func:`build_problem`.
+    options : MCRRMOptions
+        As for :func:`dgmp.mcrrm.plan_mcrrm` (``plan_problem`` sets ``time_rule="parent"``).
+    rng : numpy.random.Generator or int or None
+
+    Returns
+    -------
+    Plan
+        ``method == "mcrrm-repair"``; its roadmap and path refer to the repaired problem (same
+        cost metric, so its cost compares with every other method's).
+    """
+    rng = np.random.default_rng(rng)
     start = perf_counter()
     repaired = repaired_problem(problem, rng)
     spent = perf_counter() - start
-    if seconds is not None:
-        seconds = max(seconds - spent, 0.0)
-    result = run(repaired, kind(max_samples=samples, max_seconds=seconds, **options), rng=rng)
+    if options.max_seconds is not None:
+        options = dataclasses.replace(options, max_seconds=max(options.max_seconds - spent, 0.0))
+    result = plan_mcrrm(repaired, options, rng=rng)
     return dataclasses.replace(result, seconds=result.seconds + spent, method="mcrrm-repair")
 
 
@@ -770,8 +797,7 @@ def anytime_benchmark(model, scenes: dict, methods=("mcrrm", "prm"), samples: in
         n_comp = int(guide_components(problem).max()) + 1
         out[name] = {}
         for method in methods:
-            options = ({"converge_window": None} if method in ("mcrrm", "mcrrm-repair", "prm")
-                       else {})
+            options = {"converge_window": None} if method in ROADMAP_METHODS else {}
             p = plan_problem(problem, method, samples=samples, seed=seed, **options)
             fig = anytime_figures(p, marks=(1_000, 10_000, 100_000))
             stop = convergence_stop(p.history, window, rtol)

@@ -145,7 +145,8 @@ def feasible_descent(H, checker, X: np.ndarray, t: np.ndarray, iters: int = 60,
         if len(X) == 0:
             break
         trial, _, _ = _guide.lm_step(H, X, t, mu)
-        better = H(trial, t) < cost
+        new = H(trial, t)
+        better = new < cost
         idx = np.flatnonzero(better)
         if idx.size:
             ok = ~checker.in_collision(trial[idx])
@@ -153,7 +154,7 @@ def feasible_descent(H, checker, X: np.ndarray, t: np.ndarray, iters: int = 60,
             better[idx[~ok]] = False
             idx = idx[ok]
             X[idx] = trial[idx]
-            cost[idx] = H(trial[idx], t[idx])
+            cost[idx] = new[idx]
         mu = np.where(better, np.maximum(mu / 3.0, 1e-12), np.minimum(mu * 4.0, 1e10))
     return X, cost
 
@@ -177,33 +178,34 @@ def _stretches(bad: np.ndarray) -> list[np.ndarray]:
     return np.split(bad, cuts)
 
 
-def _tracks(H, checker, guide, bad, o):
+def _tracks(H, checker, guide, stretches, o):
     """Forward and backward continuation through every colliding stretch.
 
     The forward track of a stretch a..b starts at guide[a-1] and, for t = a..b, descends
     H(·, t) from the previous slot's result (feasible descent, ``o.iters // 4`` steps); the
     backward track does the same from guide[b+1] for t = b..a. All tracks advance together,
-    one slot per round. Returns the configurations (N, 6) and slots (N,) of every track point.
+    one slot per round. Returns the configurations (N, 6), slots (N,) and H (N,) of every
+    track point.
     """
     T = len(guide)
     starts, orders = [], []
-    for s in _stretches(bad):
+    for s in stretches:
         if s[0] > 0:
             starts.append(guide[s[0] - 1]); orders.append(s)
         if s[-1] < T - 1:
             starts.append(guide[s[-1] + 1]); orders.append(s[::-1])
     if not starts:
-        return np.zeros((0, guide.shape[1])), np.zeros(0, int)
+        return np.zeros((0, guide.shape[1])), np.zeros(0, int), np.zeros(0)
     X = np.array(starts)
-    outX, outt = [], []
+    outX, outt, outh = [], [], []
     for k in range(max(len(s) for s in orders)):
         live = np.array([k < len(s) for s in orders])
         idx = np.flatnonzero(live)
         t = np.array([orders[i][k] for i in idx])
-        Xk, _ = feasible_descent(H, checker, X[idx], t, max(o.iters // 4, 1), o.edge_step)
+        Xk, hk = feasible_descent(H, checker, X[idx], t, max(o.iters // 4, 1), o.edge_step)
         X[idx] = Xk
-        outX.append(Xk); outt.append(t)
-    return np.concatenate(outX), np.concatenate(outt)
+        outX.append(Xk); outt.append(t); outh.append(hk)
+    return np.concatenate(outX), np.concatenate(outt), np.concatenate(outh)
 
 
 def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
@@ -231,8 +233,8 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
         The guide with its colliding stretches replaced (free points unchanged).
     info : dict
         ``colliding`` (slots that collided), ``still_colliding`` (slots left colliding: no free
-        candidate, or an implausible one), ``breaks`` (chain steps whose segment is not free), ``cost`` (Σ_t H of the
-        repaired path over t >= 1).
+        candidate, or an implausible one), ``breaks`` (chain steps whose segment is not free),
+        ``cost`` (Σ_t H of the repaired path over t >= 1).
     """
     o = options
     guide = np.asarray(guide, float)
@@ -248,9 +250,10 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
     if bad.size == 0:
         info["cost"] = float(H(out[1:], np.arange(1, T)).sum())
         return out, info
+    stretches = _stretches(bad)
     # 1. anchors: multi-scale seeds, feasible descent, distinct local minima
-    anchors = np.unique(np.concatenate([s[::o.every] for s in _stretches(bad)] +
-                                       [s[-1:] for s in _stretches(bad)]))
+    anchors = np.unique(np.concatenate([s[::o.every] for s in stretches] +
+                                       [s[-1:] for s in stretches]))
     per = max(o.seeds // len(o.scales), 1)
     scale = np.repeat(np.sqrt(np.asarray(o.scales, float)), per)
     z = rng.standard_normal((len(anchors), len(scale), guide.shape[1]))
@@ -283,14 +286,18 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
         CX, Ch, Ct = np.zeros((0, guide.shape[1])), np.zeros(0), np.zeros(0, int)
     # 2b. tracks: from the free guide point beside each stretch, slot by slot into it, each
     # slot starting where the previous one ended (connected by construction, mostly)
-    tracks_X, tracks_t = _tracks(H, checker, guide, bad, o)
+    tracks_X, tracks_t, tracks_h = _tracks(H, checker, guide, stretches, o)
     n_minima = len(CX)
-    CX, Ch, Ct = (np.concatenate([CX, tracks_X]), np.concatenate([Ch, H(tracks_X, tracks_t)]),
+    CX, Ch, Ct = (np.concatenate([CX, tracks_X]), np.concatenate([Ch, tracks_h]),
                   np.concatenate([Ct, tracks_t]))
     is_track = np.arange(len(CX)) >= n_minima
     # 3. chain each stretch by Viterbi between its free neighbours
+    def step_cost(A, B):  # smoothness plus the price of a segment that is not free
+        return (o.smooth * ((B - A) ** 2).sum(axis=1)
+                + np.where(checker.edge_free(A, B, o.edge_step), 0.0, o.break_cost))
+
     still, breaks = [], []
-    for stretch in _stretches(bad):
+    for stretch in stretches:
         layers = []
         for t in stretch:
             k = np.flatnonzero((Ct == t) & ~is_track)
@@ -311,19 +318,13 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
                 back.append(np.zeros(len(Xs), int))
                 continue
             ia, ib = np.meshgrid(np.arange(len(prev_X)), np.arange(len(Xs)), indexing="ij")
-            A, B = prev_X[ia.ravel()], Xs[ib.ravel()]
-            step = o.smooth * ((B - A) ** 2).sum(axis=1)
-            step += np.where(checker.edge_free(A, B, o.edge_step), 0.0, o.break_cost)
+            step = step_cost(prev_X[ia.ravel()], Xs[ib.ravel()])
             total = V[:, None] + step.reshape(len(prev_X), len(Xs))
             back.append(np.argmin(total, axis=0))
             V = total.min(axis=0) + hs
             prev_X = Xs
         if stretch[-1] < T - 1:  # join the free guide point after the stretch
-            nxt = guide[stretch[-1] + 1][None]
-            step = o.smooth * ((nxt - prev_X) ** 2).sum(axis=1)
-            step += np.where(checker.edge_free(prev_X, np.repeat(nxt, len(prev_X), 0),
-                                               o.edge_step), 0.0, o.break_cost)
-            V = V + step
+            V = V + step_cost(prev_X, np.repeat(guide[stretch[-1] + 1][None], len(prev_X), 0))
         j = int(np.argmin(V))
         for (t, Xs, _), b in zip(reversed(layers), reversed(back)):
             out[t] = Xs[j]
@@ -331,14 +332,13 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
     # 4. keep only plausible points: a slot whose chosen point costs far more than the guide's
     # keeps its colliding guide point, a gap for MC-RRM (a chain through an implausible
     # region would otherwise become a free component that the roadmap starts from)
-    excess = (o.max_excess if o.max_excess is not None
-              else 4.0 * float(getattr(getattr(H, "model", None), "mean", np.zeros((1, 6))).shape[1]))
+    excess = 4.0 * H.model.mean.shape[1] if o.max_excess is None else o.max_excess
     moved = bad[np.any(out[bad] != guide[bad], axis=1)]
     if moved.size:
         implausible = H(out[moved], moved) > H(guide[moved], moved) + excess
         out[moved[implausible]] = guide[moved[implausible]]
         still.extend(int(t) for t in moved[implausible])
-    for stretch in _stretches(bad):
+    for stretch in stretches:
         seg = np.arange(max(stretch[0] - 1, 0), min(stretch[-1] + 1, T - 1))
         ok = checker.edge_free(out[seg], out[seg + 1], o.edge_step)
         breaks.extend(int(s) for s in seg[~ok])
