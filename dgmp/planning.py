@@ -379,8 +379,8 @@ def plan_mcrrm_repaired(problem: PlanningProblem, options: MCRRMOptions = MCRRMO
     start = perf_counter()
     repaired = repaired_problem(problem, rng)
     spent = perf_counter() - start
-    if options.max_seconds is not None:
-        options = dataclasses.replace(options, max_seconds=max(options.max_seconds - spent, 0.0))
+    if options.max_seconds is not None:  # what the repair left, at least a first Dijkstra run
+        options = dataclasses.replace(options, max_seconds=max(options.max_seconds - spent, 1e-9))
     result = plan_mcrrm(repaired, options, rng=rng)
     return dataclasses.replace(result, seconds=result.seconds + spent, method="mcrrm-repair")
 

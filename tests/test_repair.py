@@ -96,3 +96,9 @@ def test_mcrrm_repair_plans_a_free_path(jar_problem):
     with World(pf.jar_scene(), "spoon") as world:
         assert not world.in_collision(plan.q).any()
     assert plan.cost >= planning.trajectory_cost(jar_problem, jar_problem.guide, np.arange(T))
+
+
+def test_mcrrm_repair_with_a_budget_the_repair_uses_up_returns_a_plan(jar_problem):
+    """A wall-clock budget shorter than the repair ends the planner at once instead of raising."""
+    plan = planning.plan_problem(jar_problem, "mcrrm-repair", samples=2000, seed=0, seconds=1e-6)
+    assert plan.method == "mcrrm-repair" and plan.samples == 0
