@@ -145,12 +145,15 @@ class Primitive:
     name : str
         Scene object or robot link the primitive belongs to (``"table"``,
         ``"bowl"``, ``"base_link"``, ``"head"``, ...).
+    pad : float
+        Growth of the shape, metres: :meth:`sd` is the shape's signed distance minus ``pad``.
     **params
         Shape parameters, metres.
     """
 
-    def __init__(self, kind: str, frame: str, name: str, **params):
+    def __init__(self, kind: str, frame: str, name: str, pad: float = 0.0, **params):
         self.kind, self.frame, self.name = kind, frame, name
+        self.pad = float(pad)
         self.p = {k: np.asarray(v, float) for k, v in params.items()}
         rot = self.p.get("rot")
         if rot is not None and np.allclose(rot, np.eye(3)):
@@ -175,7 +178,7 @@ class Primitive:
                    rot=shape.rotation)
 
     def sd(self, P: np.ndarray) -> np.ndarray:
-        """Signed distance of points to the primitive.
+        """Signed distance of points to the primitive (grown by ``pad``).
 
         Parameters
         ----------
@@ -185,8 +188,14 @@ class Primitive:
         Returns
         -------
         ndarray, shape (...)
-            Metres, negative inside (a lower bound for ``"hull"``).
+            Metres, negative inside (a lower bound for ``"hull"``); ``pad`` lower than the
+            shape's own signed distance (the shape grown by ``pad``, its corners rounded).
         """
+        d = self._sd(P)
+        return d - self.pad if self.pad else d
+
+    def _sd(self, P: np.ndarray) -> np.ndarray:
+        """:meth:`sd` without the pad."""
         p, k = self.p, self.kind
         if k == "halfspace":
             return P[..., 2] - p["z"]
@@ -213,7 +222,7 @@ class Primitive:
             return self.sd(P)
         c, r = self.bsphere
         x, y, z = _local(P, c, None)
-        outer = _norm3(x, y, z) - r
+        outer = _norm3(x, y, z) - r - self.pad
         near = outer < 0.05
         if not np.any(near):
             return outer
@@ -389,6 +398,10 @@ class Checker:
         Spacing of the precomputed distance grids, metres.
     hip_samples : int
         Number of hip angles of the torso-group clearance table.
+    obstacle_pad : float
+        Extra clearance from the novel obstacles (``scene.obstacles``), metres: each is grown
+        by this (its signed distance lowered; default 0). For searches that should keep clear
+        of them, such as the guide repair of :mod:`dgmp.repair`.
     towel_depth : float, optional
         The towel-table rule (table cleaning; only for a tool that touches the table, the
         towel).  ``None`` (default): the towel is not checked against the table at all, as in
@@ -406,7 +419,12 @@ class Checker:
 
     def __init__(self, scene: Scene, tool: str | None = None, margin: float = 1e-3,
                  overshoot: float = 1e-3, grid_step: float = 0.01, hip_samples: int = 2048,
-                 towel_depth: float | None = None):
+                 towel_depth: float | None = None, obstacle_pad: float = 0.0):
+        if not (np.isfinite(obstacle_pad) and obstacle_pad >= 0):
+            raise ValueError(f"obstacle_pad: expected a finite number >= 0, got {obstacle_pad!r}")
+        self._options = dict(tool=tool, margin=margin, overshoot=overshoot, grid_step=grid_step,
+                             hip_samples=hip_samples, towel_depth=towel_depth)
+        self.obstacle_pad = float(obstacle_pad)
         self.scene = scene
         self.tool = robot.get_tool(TASK_TOOL[scene.task] if tool is None else tool)
         self.margin = float(margin)
@@ -437,7 +455,7 @@ class Checker:
                                                 origin=pose.position, rot=pose.rotation,
                                                 profile=vessel.profile))
         for ob in scene.obstacles:
-            self.compact_prims.append(_obstacle_primitive(ob))
+            self.compact_prims.append(_obstacle_primitive(ob, self.obstacle_pad))
         scene_prims = self.static_prims + self.compact_prims
 
         # Torso, head and left arm: clearance table over the hip angle.
@@ -542,6 +560,12 @@ class Checker:
         return best
 
     # -- public API ------------------------------------------------------
+    def with_obstacle_pad(self, pad: float) -> "Checker":
+        """A checker of the same scene and settings whose obstacles are grown by ``pad`` metres."""
+        if pad == self.obstacle_pad:
+            return self
+        return Checker(self.scene, obstacle_pad=pad, **self._options)
+
     def in_collision(self, Q) -> np.ndarray:
         """Conservative collision test.
 
@@ -661,23 +685,24 @@ class Checker:
         return best
 
 
-def _obstacle_primitive(ob) -> Primitive:
-    """The world-frame primitive of a scene obstacle (convex hull planes for meshes)."""
+def _obstacle_primitive(ob, pad: float = 0.0) -> Primitive:
+    """The world-frame primitive of a scene obstacle (convex hull planes for meshes), grown by
+    ``pad`` metres."""
     R, c = ob.pose.rotation, ob.pose.position
     if ob.shape == "cylinder":
-        return Primitive("cylinder", "world", ob.name, center=c, rot=R,
+        return Primitive("cylinder", "world", ob.name, pad, center=c, rot=R,
                          radius=ob.size["radius"], half_height=ob.size["height"] / 2)
     if ob.shape == "sphere":
-        return Primitive("sphere", "world", ob.name, center=c, radius=ob.size["radius"])
+        return Primitive("sphere", "world", ob.name, pad, center=c, radius=ob.size["radius"])
     if ob.shape == "box":
-        return Primitive("box", "world", ob.name, center=c, half=np.asarray(ob.size["extents"]) / 2,
-                         rot=R)
+        return Primitive("box", "world", ob.name, pad, center=c,
+                         half=np.asarray(ob.size["extents"]) / 2, rot=R)
     from dgmp.scene import obstacle_mesh
 
     hull = obstacle_mesh(ob).convex_hull
     normals = hull.face_normals @ R.T
     offsets = np.einsum("fi,fi->f", hull.triangles[:, 0] @ R.T + c, normals)
-    return Primitive("hull", "world", ob.name, normals=normals, offsets=offsets)
+    return Primitive("hull", "world", ob.name, pad, normals=normals, offsets=offsets)
 
 
 def _pressed_slab(table, lower: float) -> Primitive:

@@ -183,3 +183,31 @@ def test_checker_pickles_small_and_defaults_to_the_task_tool():
     assert len(data) < 1_000_000
     Q = np.random.default_rng(13).uniform(robot.LOWER, robot.UPPER, size=(2000, 6))
     np.testing.assert_array_equal(pickle.loads(data).in_collision(Q), checker.in_collision(Q))
+
+
+def test_obstacle_pad_grows_only_the_obstacles():
+    """A sphere obstacle padded by p is the sphere of radius r + p; a padded cylinder lies between
+    the cylinder and the one grown by p in radius and at both ends; bad pads are refused."""
+    base = tasks.nominal_scene("sugar")
+    Q = np.random.default_rng(14).uniform(robot.LOWER, robot.UPPER, size=(6000, 6))
+    pad = 0.02
+
+    def ball(r):
+        return base.with_obstacles(Obstacle("sphere", Pose([0.25, -0.02, 0.33]), {"radius": r}, "ball"))
+
+    padded = Checker(ball(0.03), "spoon").with_obstacle_pad(pad)
+    np.testing.assert_array_equal(padded.in_collision(Q), Checker(ball(0.03 + pad), "spoon").in_collision(Q))
+    plain, _ = SCENES["sugar+canister"]
+    ob = plain.obstacles[0]
+    big = base.with_obstacles(Obstacle("cylinder", ob.pose, {"radius": ob.size["radius"] + pad,
+                                                             "height": ob.size["height"] + 2 * pad}))
+    inner = Checker(plain, "spoon").in_collision(Q)
+    mid = Checker(plain, "spoon", obstacle_pad=pad).in_collision(Q)
+    outer = Checker(big, "spoon").in_collision(Q)
+    assert np.all(mid[inner]) and np.all(outer[mid]) and mid.sum() > inner.sum()
+    # the table, bowl and cup are not grown: without obstacles the pad changes nothing
+    np.testing.assert_array_equal(Checker(base, "spoon", obstacle_pad=pad).in_collision(Q),
+                                  Checker(base, "spoon").in_collision(Q))
+    for bad in (-0.01, np.nan):
+        with pytest.raises(ValueError, match="obstacle_pad"):
+            Checker(base, "spoon", obstacle_pad=bad)
