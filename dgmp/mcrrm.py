@@ -183,6 +183,12 @@ class PlanningProblem:
         (e.g. the joint-angle term of H alone). When given, an edge whose bounded cost already
         reaches the best path cost found so far is not added (it cannot be on a better path);
         see "Pruning" in the module docstring.
+    arclength : ndarray, shape (T,), optional
+        Progress along the task at each slot, the arc length that the time rule ``"parent"``
+        measures its window in (:func:`guide_arclength`): non-decreasing, joint units. Default
+        the guide's own arc length. A guide repaired around an obstacle jumps where the
+        obstacle forces a detour (:func:`dgmp.planning.repaired_problem`); it keeps the arc
+        length of the unrepaired guiding path, so a jump is not progress.
 
     Raises
     ------
@@ -199,6 +205,7 @@ class PlanningProblem:
     in_collision: CollisionFn
     edge_free: EdgeFn
     cost_bound: CostFn | None = None
+    arclength: np.ndarray | None = None
     guide_tree: cKDTree = field(init=False, repr=False)
     cov_sqrt: np.ndarray = field(init=False, repr=False)
 
@@ -248,6 +255,13 @@ class PlanningProblem:
                 raise ValueError(f"{name}: must be callable")
         if self.cost_bound is not None and not callable(self.cost_bound):
             raise ValueError("cost_bound: must be callable or None")
+        if self.arclength is not None:
+            s = np.array(self.arclength, dtype=float)
+            if s.shape != (T,) or not np.all(np.isfinite(s)) or np.any(np.diff(s) < 0):
+                raise ValueError(f"arclength: expected {T} finite non-decreasing values, got "
+                                 f"shape {s.shape}")
+            s.flags.writeable = False
+            object.__setattr__(self, "arclength", s)
         for name, value in (("lower", lower), ("upper", upper), ("guide", guide),
                             ("guide_cov", cov)):
             value.flags.writeable = False
@@ -353,11 +367,16 @@ def time_index(problem: PlanningProblem, X: np.ndarray) -> np.ndarray:
 def guide_arclength(problem: PlanningProblem) -> np.ndarray:
     """Arc length along the guiding path at each slot, s(t) = Σ_{u<t} |guide[u+1] - guide[u]|.
 
+    ``problem.arclength`` when the problem carries one (a repaired guide keeps the arc length
+    of the guiding path it was repaired from).
+
     Returns
     -------
     ndarray, shape (T,)
         Non-decreasing from 0, in joint units (radians for the robot).
     """
+    if problem.arclength is not None:
+        return problem.arclength
     step = np.linalg.norm(np.diff(problem.guide, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(step)])
 

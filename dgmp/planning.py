@@ -93,8 +93,8 @@ from dgmp import features, robot, tasks
 from dgmp.baselines import PRMOptions, RRTOptions, plan_mean, plan_prm, plan_rrt
 from dgmp.collision import Checker
 from dgmp.guide import guiding_path
-from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, plan_mcrrm,
-                        trajectory_cost)
+from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, guide_arclength,
+                        plan_mcrrm, trajectory_cost)
 from dgmp.model import TaskModel
 from dgmp.repair import RepairOptions, repair_guide
 
@@ -402,7 +402,9 @@ def repaired_problem(problem: PlanningProblem, rng=0, options: RepairOptions = R
     -------
     PlanningProblem
         Cost, covariances, limits and collision callables unchanged; ``guide`` the repaired
-        path (free where a free configuration was found).
+        path (free where a free configuration was found); ``arclength`` that of the unrepaired
+        guide, the progress the time rule ``"parent"`` measures (a repaired guide jumps where
+        it detours).
     """
     H = getattr(problem.cost, "H", None)
     checker = getattr(problem.in_collision, "checker", None)
@@ -410,7 +412,7 @@ def repaired_problem(problem: PlanningProblem, rng=0, options: RepairOptions = R
         raise ValueError("problem: guide repair needs a problem of build_problem (a learned "
                          "cost and a Checker)")
     guide, _ = repair_guide(H, checker, problem.guide, problem.cov_sqrt, rng, options)
-    return dataclasses.replace(problem, guide=guide)
+    return dataclasses.replace(problem, guide=guide, arclength=guide_arclength(problem))
 
 
 def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,

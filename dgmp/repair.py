@@ -19,23 +19,29 @@ keeps the paper's machinery for what remains:
    N(guide_t, s · Σ_t) for s in ``scales`` (Σ_t the joint covariance the planner samples from),
    keeps the free ones, and runs a *feasible-descent* Levenberg-Marquardt on H(·, t): the
    projected steps of :func:`dgmp.guide.guiding_path`, accepted only when they lower H and both
-   the new configuration and the straight segment to it are free. Up to ``keep`` distinct local
-   minima (more than ``distinct`` rad apart) are kept per anchor.
+   the new configuration and the straight segment to it are free, here with the obstacles
+   grown by ``clearance`` (1 cm): a descent toward the colliding guide ends on the obstacle,
+   and minima touching it at neighbouring slots are seldom joined by a free segment. Up to
+   ``keep`` distinct local minima (more than ``distinct`` rad apart) are kept per anchor.
 2. **Fill.** Every colliding slot starts from the minima of its two neighbouring anchors and
    descends the same way, giving a few candidates per slot; and *tracks* run through each
    stretch from the free guide point on either side, slot by slot, each slot descending from
    the previous slot's result (connected by construction, though possibly costly).
-3. **Chain.** A Viterbi pass over the colliding stretch, from the free guide point before it to
+3. **Plausibility.** A candidate whose H exceeds the colliding guide point's by more than
+   ``max_excess`` (default 4 D, D the feature dimension) is dropped: a chain through such
+   points would become a free component of implausible cost that the roadmap starts from
+   and seldom leaves (on sugar-23 the continuation tracks climb to H = 8,000-10,000 per
+   slot, a chain of cost 1.6 million). A slot left without candidates keeps its colliding guide point.
+4. **Chain.** A Viterbi pass over the colliding stretch, from the free guide point before it to
    the one after it, picks one candidate per slot minimising Σ H + ``smooth`` · |Δθ|² plus
    ``break_cost`` for each step whose straight segment is not free. The chosen chain replaces
-   the stretch; slots where no free candidate was found keep their colliding guide point.
-4. **Plausibility.** A chosen point whose H exceeds the guide point's by more than
-   ``max_excess`` (default 4 D, D the feature dimension) is dropped and its slot keeps the
-   colliding guide point: such a chain would become a free component of implausible cost that
-   the roadmap starts from (on sugar-23 a chain through high cost cost 1.6 million and MC-RRM
-   never left it); MC-RRM bridges the gap instead.
+   the stretch. Steps that are not free (*breaks*), and the slots without candidates, split
+   the repaired guide into components, and MC-RRM bridges them.
 
-The result is a path (T, 6) on the same time axis. MC-RRM then joins adjacent free points into
+The result is a path (T, 6) on the same time axis; it jumps at its breaks, so the time rule
+``"parent"`` keeps measuring progress by the arc length of the unrepaired guide
+(:func:`dgmp.planning.repaired_problem`; with the repaired guide's own arc length a jump wider
+than the window walls the start off from the goal). MC-RRM then joins adjacent free points into
 components as usual; when the chain is unbroken and plausible the planner returns it at once
 (Sec. 3.2.1's free-guide case, here only below the stopping threshold of ``dgmp.planning``).
 The cost metric is unchanged. Every random step takes a seed.
@@ -77,11 +83,14 @@ class RepairOptions:
         Cost of a chain step whose segment is not free.
     edge_step : float
         Resolution of the segment checks, radians.
+    clearance : float
+        The anchor and fill descents keep this far from the obstacles, metres (module
+        docstring, step 1; :meth:`dgmp.collision.Checker.with_obstacle_pad`); 0 turns it off.
+        The chain's segments are checked against the real obstacles.
     max_excess : float, optional
-        A chosen point is kept only if its H exceeds the guide point's by at most this;
-        otherwise the slot keeps its colliding guide point (left to MC-RRM). Default 4 D, four
-        times the expected H of a demonstrated configuration (D the feature dimension of the
-        model, 24 for the sugar task).
+        Candidates whose H exceeds the colliding guide point's by more than this never enter
+        the chain (module docstring, step 3). Default 4 D, four times the expected H of a
+        demonstrated configuration (D the feature dimension of the model, 24 for the sugar task).
     """
 
     every: int = 10
@@ -93,6 +102,7 @@ class RepairOptions:
     smooth: float = 100.0
     break_cost: float = 1e6
     edge_step: float = 0.02
+    clearance: float = 0.01
     max_excess: float | None = None
 
     def __post_init__(self):
@@ -102,7 +112,7 @@ class RepairOptions:
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
         if not self.scales or any(not s > 0 for s in self.scales):
             raise ValueError(f"scales: expected positive numbers, got {self.scales!r}")
-        for name in ("distinct", "smooth", "break_cost", "edge_step"):
+        for name in ("distinct", "smooth", "break_cost", "edge_step", "clearance"):
             if not getattr(self, name) >= 0 or (name == "edge_step" and not self.edge_step > 0):
                 raise ValueError(f"{name}: must be >= 0 (edge_step > 0), got {getattr(self, name)!r}")
         if self.max_excess is not None and not self.max_excess > 0:
@@ -251,6 +261,7 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
         info["cost"] = float(H(out[1:], np.arange(1, T)).sum())
         return out, info
     stretches = _stretches(bad)
+    padded = checker.with_obstacle_pad(o.clearance) if o.clearance else checker
     # 1. anchors: multi-scale seeds, feasible descent, distinct local minima
     anchors = np.unique(np.concatenate([s[::o.every] for s in stretches] +
                                        [s[-1:] for s in stretches]))
@@ -260,8 +271,8 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
     X = guide[anchors, None] + scale[None, :, None] * np.einsum("tij,tnj->tni", cov_sqrt[anchors], z)
     X = np.clip(X.reshape(-1, guide.shape[1]), robot.LOWER, robot.UPPER)
     tX = np.repeat(anchors, len(scale))
-    free = ~checker.in_collision(X)
-    X, h = feasible_descent(H, checker, X[free], tX[free], o.iters, o.edge_step)
+    free = ~padded.in_collision(X)
+    X, h = feasible_descent(H, padded, X[free], tX[free], o.iters, o.edge_step)
     tX = tX[free]
     minima = {}
     for a in anchors:
@@ -279,8 +290,8 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
                 cand_t.append(np.full(len(minima[a]), t))
     if cand_X:
         CX, Ct = np.concatenate(cand_X), np.concatenate(cand_t)
-        ok = ~checker.in_collision(CX)
-        CX, Ch = feasible_descent(H, checker, CX[ok], Ct[ok], max(o.iters // 2, 1), o.edge_step)
+        ok = ~padded.in_collision(CX)
+        CX, Ch = feasible_descent(H, padded, CX[ok], Ct[ok], max(o.iters // 2, 1), o.edge_step)
         Ct = Ct[ok]
     else:
         CX, Ch, Ct = np.zeros((0, guide.shape[1])), np.zeros(0), np.zeros(0, int)
@@ -291,7 +302,15 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
     CX, Ch, Ct = (np.concatenate([CX, tracks_X]), np.concatenate([Ch, tracks_h]),
                   np.concatenate([Ct, tracks_t]))
     is_track = np.arange(len(CX)) >= n_minima
-    # 3. chain each stretch by Viterbi between its free neighbours
+    # 3. only plausible candidates enter the chain: one costing more than the guide point by
+    # max_excess is dropped (a chain through an implausible region would become a free
+    # component that the roadmap starts from and seldom leaves); a slot left without
+    # candidates keeps its colliding guide point, a gap for MC-RRM to bridge
+    excess = 4.0 * H.model.mean.shape[1] if o.max_excess is None else o.max_excess
+    ceiling = np.full(T, np.inf)
+    ceiling[bad] = H(guide[bad], bad) + excess
+    plausible = Ch <= ceiling[Ct]
+    # 4. chain each stretch by Viterbi between its free neighbours
     def step_cost(A, B):  # smoothness plus the price of a segment that is not free
         return (o.smooth * ((B - A) ** 2).sum(axis=1)
                 + np.where(checker.edge_free(A, B, o.edge_step), 0.0, o.break_cost))
@@ -300,9 +319,9 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
     for stretch in stretches:
         layers = []
         for t in stretch:
-            k = np.flatnonzero((Ct == t) & ~is_track)
+            k = np.flatnonzero((Ct == t) & ~is_track & plausible)
             k = np.concatenate([k[_distinct(CX[k], Ch[k], o.keep, o.distinct)],
-                                np.flatnonzero((Ct == t) & is_track)])  # tracks always stay
+                                np.flatnonzero((Ct == t) & is_track & plausible)])  # tracks stay
             if k.size:
                 layers.append((t, CX[k], Ch[k]))
             else:
@@ -329,15 +348,6 @@ def repair_guide(H, checker, guide: np.ndarray, cov_sqrt: np.ndarray,
         for (t, Xs, _), b in zip(reversed(layers), reversed(back)):
             out[t] = Xs[j]
             j = int(b[j])
-    # 4. keep only plausible points: a slot whose chosen point costs far more than the guide's
-    # keeps its colliding guide point, a gap for MC-RRM (a chain through an implausible
-    # region would otherwise become a free component that the roadmap starts from)
-    excess = 4.0 * H.model.mean.shape[1] if o.max_excess is None else o.max_excess
-    moved = bad[np.any(out[bad] != guide[bad], axis=1)]
-    if moved.size:
-        implausible = H(out[moved], moved) > H(guide[moved], moved) + excess
-        out[moved[implausible]] = guide[moved[implausible]]
-        still.extend(int(t) for t in moved[implausible])
     for stretch in stretches:
         seg = np.arange(max(stretch[0] - 1, 0), min(stretch[-1] + 1, T - 1))
         ok = checker.edge_free(out[seg], out[seg + 1], o.edge_step)

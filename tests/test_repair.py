@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import planning, repair, tasks
+from dgmp import mcrrm, planning, repair, tasks
 from dgmp.collision import Checker
 from dgmp.sim import World
 
@@ -85,6 +85,8 @@ def test_bad_options_and_shapes_are_refused(model, jar, jar_problem):
         repair.RepairOptions(every=0)
     with pytest.raises(ValueError, match="scales"):
         repair.RepairOptions(scales=(1.0, -2.0))
+    with pytest.raises(ValueError, match="clearance"):
+        repair.RepairOptions(clearance=-0.01)
     with pytest.raises(ValueError, match="cov_sqrt"):
         repair.repair_guide(model.cost(jar[0]), jar[1], jar_problem.guide,
                             jar_problem.cov_sqrt[:-1])
@@ -102,3 +104,34 @@ def test_mcrrm_repair_with_a_budget_the_repair_uses_up_returns_a_plan(jar_proble
     """A wall-clock budget shorter than the repair ends the planner at once instead of raising."""
     plan = planning.plan_problem(jar_problem, "mcrrm-repair", samples=2000, seed=0, seconds=1e-6)
     assert plan.method == "mcrrm-repair" and plan.samples == 0
+
+
+def test_no_repaired_point_costs_more_than_the_plausibility_bound(model, jar, jar_problem):
+    """With a tight max_excess every moved point stays within it of the guide's H, and the
+    slots left without a plausible candidate keep their colliding guide point."""
+    H = model.cost(jar[0])
+    t = np.arange(T)
+    excess = 0.05
+    out, info = repair.repair_guide(H, jar[1], jar_problem.guide, jar_problem.cov_sqrt, rng=0,
+                                    options=repair.RepairOptions(max_excess=excess))
+    moved = np.any(out != jar_problem.guide, axis=1)
+    assert moved.any() and info["still_colliding"].size > 0
+    assert np.all(H(out[moved], t[moved]) <= H(jar_problem.guide[moved], t[moved]) + excess + 1e-9)
+    still = info["still_colliding"]
+    assert np.array_equal(out[still], jar_problem.guide[still]) and not moved[still].any()
+
+
+def test_repaired_problem_measures_progress_on_the_unrepaired_guide(jar_problem):
+    """The parent rule's window is arc length along the task: a repaired guide keeps the
+    guiding path's, so a detour's jump is not progress; a bad arclength is refused."""
+    import dataclasses
+
+    rep = planning.repaired_problem(jar_problem, 0)
+    assert not np.array_equal(rep.guide, jar_problem.guide)
+    s = mcrrm.guide_arclength(jar_problem)
+    np.testing.assert_array_equal(mcrrm.guide_arclength(rep), s)
+    own = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rep.guide, axis=0), axis=1))]
+    assert own[-1] > s[-1]
+    for bad in (s[::-1], s[:-1]):
+        with pytest.raises(ValueError, match="arclength"):
+            dataclasses.replace(jar_problem, arclength=bad)
