@@ -111,7 +111,9 @@ Choices the paper leaves open (and what this module does)
   16 slots whose bounded cost already reaches c* is not added; no path through it can cost
   less than c*, so every anytime cost is unchanged (same history, tested); only the stored
   roadmap lacks those edges. The bound is summed over 16 evenly spaced terms of
-  the edge first (a partial sum of positive terms is a bound), then over all of them. This
+  the edge first (a partial sum of positive terms is a bound), then over all of them; the
+  robot's bound (``dgmp.planning.JointTermBound``) sums all of an edge's terms in closed form,
+  O(1) per edge (a quadratic in the edge's end points, from prefix sums over the slots). This
   matters where the guiding path passes near the same configurations at distant times (a
   learned sugar model dips into the bowl and comes back): k(x) then joins configurations that
   are close in C-space but hundreds of slots apart, and those few edges, hopelessly expensive,
@@ -817,6 +819,9 @@ class RoadmapSnapshot:
     pending: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
+PRUNE_RTOL = 1e-6
+"""Relative margin by which a closed-form edge bound must exceed the best cost to prune the edge."""
+
 PENDING, FREE, BLOCKED = 0, 1, 2
 """Edge status codes of :class:`Roadmap` (the low two bits of its state byte)."""
 _STATUS = 3
@@ -1036,8 +1041,11 @@ class Roadmap:
         best path found so far. Shorter edges (most of them) are always kept: bounding them
         would cost about as much as it saves. The bound is first summed over at most
         ``min_terms`` evenly spaced terms (a partial sum of positive terms is a bound too),
-        then over all terms of the edges that pass. Without a bound or before the first
-        solution every pair is kept.
+        then over all terms of the edges that pass. A bound with an ``edge_sum`` method
+        (:class:`dgmp.planning.JointTermBound`) gives the whole sum of each edge in closed form
+        instead, and an edge is dropped when it reaches the limit by a relative margin of
+        ``PRUNE_RTOL`` (the closed form's rounding is far below it). Without a bound or before
+        the first solution every pair is kept.
 
         Returns
         -------
@@ -1053,6 +1061,11 @@ class Roadmap:
         ta, tb = t[a], t[b]
         s, d = np.where(ta <= tb, a, b), np.where(ta <= tb, b, a)
         long = np.flatnonzero(np.abs(tb - ta) > min_terms)  # never level
+        edge_sum = getattr(bound, "edge_sum", None)
+        if edge_sum is not None and long.size:  # the whole sum in closed form, O(1) per edge
+            lb = edge_sum(X[s[long]], X[d[long]], t[s[long]], t[d[long]])
+            keep[long[lb >= self.prune_limit * (1.0 + PRUNE_RTOL)]] = False
+            long = long[:0]
         for max_terms in (min_terms, None):
             if long.size == 0:
                 break

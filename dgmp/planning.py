@@ -167,11 +167,62 @@ class JointTermBound:
         self.mean = np.ascontiguousarray(model.joint_mean)       # θ̂_t, (T, 6)
         self.W = np.ascontiguousarray(model.weight[0])           # W_t^θ, (T, 6, 6)
         self.floor = float(floor)
+        # prefix sums over the slots for edge_sum, in the centred slot τ (smaller moments)
+        T = len(self.mean)
+        self._tau = np.arange(T) - (T - 1) / 2.0
+        Wmu = np.einsum("tij,tj->ti", self.W, self.mean)
+        tau2, tau1 = self._tau[:, None, None], self._tau[:, None]
+
+        def prefix(a):
+            return np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
+
+        self._sums = tuple(prefix(a) for a in (self.W, tau2 * self.W, tau2 ** 2 * self.W, Wmu,
+                                               tau1 * Wmu, np.einsum("ti,ti->t", Wmu, self.mean)))
 
     def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Joint term + floor <= H(Q, t) + floor, shape (N,)."""
         r = Q - self.mean[t]
         return np.einsum("ni,ni->n", np.einsum("nij,nj->ni", self.W[t], r), r) + self.floor
+
+    def edge_sum(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray
+                 ) -> np.ndarray:
+        """The bound summed over the terms of forward edges, in O(1) per edge.
+
+        Σ_{t=t1+1}^{t2} of ``self(x_t, t)`` at the edge's interpolation points
+        x_t = X1 + f (X2 - X1), f = (t - t1)/(t2 - t1) (``mcrrm.edge_cost``'s terms): with
+        r_t = (X1 - θ̂_t) + f Δ, the sum of r_tᵀ W_t r_t expands into prefix sums over t of
+        W_t, τ W_t, τ² W_t, W_t θ̂_t, τ W_t θ̂_t and θ̂_tᵀ W_t θ̂_t (τ the slot), so a roadmap
+        edge spanning hundreds of slots costs one 6 × 6 product instead of hundreds. Rounding
+        of the differences of prefix sums leaves a relative error below 1e-8 on edges of more
+        than 16 slots (4e-7 on single-slot edges; tests/test_planning.py), which
+        ``mcrrm.Roadmap.prune`` allows for.
+
+        Parameters
+        ----------
+        X1, X2 : ndarray, shape (M, 6)
+            Edge sources and targets, radians.
+        t1, t2 : ndarray of int, shape (M,)
+            Their slots, t2 > t1.
+
+        Returns
+        -------
+        ndarray, shape (M,)
+        """
+        t1 = np.asarray(t1, dtype=np.int64)
+        t2 = np.asarray(t2, dtype=np.int64)
+        lo, hi = t1 + 1, t2 + 1
+        S0, S1, S2, B0, B1, C0 = (c[hi] - c[lo] for c in self._sums)
+        dt = (t2 - t1).astype(float)
+        c = self._tau[t1]
+        F1 = (S1 - c[:, None, None] * S0) / dt[:, None, None]                      # Σ f W_t
+        F2 = ((S2 - 2 * c[:, None, None] * S1 + (c * c)[:, None, None] * S0)
+              / (dt * dt)[:, None, None])                                          # Σ f² W_t
+        G1 = (B1 - c[:, None] * B0) / dt[:, None]                                  # Σ f W_t θ̂_t
+        D = X2 - X1
+        quad = lambda A, M, B: np.einsum("ni,nij,nj->n", A, M, B)
+        val = (quad(X1, S0, X1) - 2 * np.einsum("ni,ni->n", X1, B0) + C0
+               + 2 * quad(D, F1, X1) - 2 * np.einsum("ni,ni->n", D, G1) + quad(D, F2, D))
+        return np.maximum(val, 0.0) + self.floor * dt
 
 
 class CheckerCollision:

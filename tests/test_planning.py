@@ -439,6 +439,37 @@ def test_pruning_keeps_the_robot_history(jar_problem, jar_plan):
     assert unbounded.stats.edges_added == jar_plan.stats.edges_added + jar_plan.stats.edges_pruned
 
 
+def test_joint_term_bound_edge_sum_is_the_sum_over_the_edge_terms(jar_problem):
+    """The closed-form edge sum equals the bound summed over mcrrm's interpolation points."""
+    from dgmp.mcrrm import _edge_terms
+
+    rng = np.random.default_rng(6)
+    n = 4000
+    t1 = rng.integers(0, T - 1, n)
+    t2 = np.minimum(t1 + rng.integers(1, T, n), T - 1)
+    X1 = jar_problem.guide[t1] + rng.normal(0, 0.05, (n, 6))
+    X2 = jar_problem.guide[t2] + rng.normal(0, 0.05, (n, 6))
+    P, tt, offsets = _edge_terms(X1, X2, t1, t2)
+    pointwise = np.add.reduceat(jar_problem.cost_bound(P, tt), offsets)
+    closed = jar_problem.cost_bound.edge_sum(X1, X2, t1, t2)
+    long = t2 - t1 > 16
+    assert long.sum() > 1000
+    np.testing.assert_allclose(closed[long], pointwise[long], rtol=1e-8)
+    np.testing.assert_allclose(closed, pointwise, rtol=1e-6)
+
+
+def test_closed_form_pruning_prunes_what_the_pointwise_bound_prunes(jar_problem, jar_plan):
+    """MC-RRM with the bound summed term by term (no edge_sum) prunes the same edges."""
+    from dataclasses import replace
+
+    bound = jar_problem.cost_bound
+    pointwise = planning.plan_problem(replace(jar_problem, cost_bound=lambda Q, t: bound(Q, t)),
+                                      "mcrrm", samples=600, seed=0)
+    assert [h[:2] for h in pointwise.history] == [h[:2] for h in jar_plan.history]
+    assert jar_plan.stats.edges_pruned > 0
+    assert pointwise.stats.edges_pruned == jar_plan.stats.edges_pruned
+
+
 def test_stop_threshold_is_the_guide_cost_plus_D_per_slot(model, jar_problem):
     """stop_threshold = Σ_{t>=1} H(guide_t, t) + (T - 1) · D, D the model's feature dimension."""
     from dgmp.mcrrm import trajectory_cost
