@@ -1065,8 +1065,7 @@ class Roadmap:
         if edge_sum is not None and long.size:  # the whole sum in closed form, O(1) per edge
             lb = edge_sum(X[s[long]], X[d[long]], t[s[long]], t[d[long]])
             keep[long[lb >= self.prune_limit * (1.0 + PRUNE_RTOL)]] = False
-            long = long[:0]
-        for max_terms in (min_terms, None):
+        for max_terms in (min_terms, None) if edge_sum is None else ():  # term by term
             if long.size == 0:
                 break
             P, tt, offsets = _edge_terms(X[s[long]], X[d[long]], t[s[long]], t[d[long]],
