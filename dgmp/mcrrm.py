@@ -174,7 +174,9 @@ class PlanningProblem:
         Symmetric positive semi-definite joint-space covariance at each slot (GMM sampling).
     cost : callable
         ``cost(Q, t) -> h``: Q (N, D), t (N,) int slot indices, h (N,) float, strictly positive.
-        The cost metric H(θ, t) of Sec. 3.1.2.
+        The cost metric H(θ, t) of Sec. 3.1.2. If it has a method ``edge_sums(X1, X2, t1, t2)``
+        returning the edge costs (E,) or None, :func:`edge_cost` uses it (a compiled sum over
+        each edge's terms, :meth:`dgmp.model.CostMetric.edge_sums`).
     in_collision : callable
         ``in_collision(Q) -> (N,) bool``, True where a configuration collides.
     edge_free : callable
@@ -491,8 +493,15 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
         raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
     if len(X1) == 0:
         return np.zeros(0)
-    P, tt, offsets = _edge_terms(X1, X2, t1, t2)
-    return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's time slots
+    sums = getattr(problem.cost, "edge_sums", None)
+    w = None if sums is None else sums(X1, X2, t1, t2)  # compiled, without the terms stored
+    if w is None:
+        P, tt, offsets = _edge_terms(X1, X2, t1, t2)
+        return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's slots
+    w = np.asarray(w, dtype=float)
+    if w.shape != (len(X1),) or not np.all(w > 0) or not np.all(np.isfinite(w)):
+        raise ValueError("cost: edge sums of H(θ, t) must be finite and strictly positive")
+    return w
 
 
 def expand_path(Xn: np.ndarray, tn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -474,32 +474,64 @@ class CostMetric:
         Q, t = self._check(Q, t)
         return self._fast_sum(Q, t)
 
-    # -- fast path of __call__ (added for the planner, helper C3): the value of
-    # terms(Q, t).sum(axis=1) to rounding (tests/test_model.py), computed with one GEMM for
-    # all landmark frames and without the per-block (N, M + 1) table.
+    # -- fast path of __call__: the value of terms(Q, t).sum(axis=1) to rounding
+    # (tests/test_model.py), one compiled loop per configuration (dgmp.fastcost).
     def _fast_sum(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
         """H(θ, t) (N,) for checked Q (N, 6) and t (N,) int; see :meth:`__call__`."""
-        n, P, M = len(Q), self._n_points, len(self.model.landmarks)
+        from . import fastcost
         fast = self.__dict__.get("_fast")
-        if fast is None:  # cached on first use: R_jᵀ as one (3, 3M) matrix, R_jᵀ o_j, and the
-            # landmark blocks' means (T, M, 3P) and weights (T, M, 3P, 3P) stacked, so that all
-            # landmark terms are one batched product
+        if fast is None:  # cached on first use: the chain walk, R_jᵀ as one (3, 3M) matrix,
+            # R_jᵀ o_j, and the landmark blocks' means (T, M, 3P) and weights (T, M, 3P, 3P)
+            # stacked; weights symmetrised (the kernel reads their upper triangles)
+            M, P = len(self.model.landmarks), self._n_points
             mean = self.model.mean
-            fast = (self.R.transpose(1, 0, 2).reshape(3, 3 * M),
+            sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
+            tool = robot.get_tool(self.model.tool)
+            fast = (np.ascontiguousarray(tool.points @ tool.mount.T), *fastcost.point_chain(),
+                    np.ascontiguousarray(self.R.transpose(1, 0, 2).reshape(3, 3 * M)),
                     np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
-                    np.ascontiguousarray(mean[:, self._blocks[0]]), self.model.weight[0],
+                    np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],
                     np.ascontiguousarray(mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P)),
-                    np.stack(self.model.weight[1:], axis=1) if M else None)
+                    np.ascontiguousarray(np.stack(sym[1:], axis=1)) if M
+                    else np.zeros((len(mean), 0, 3 * P, 3 * P)))
             self._fast = fast
-        Rcat, Ro, mean_j, W_j, mean_l, W_l = fast
-        r = Q - mean_j[t]                                                    # θ - θ̂_t
-        out = np.einsum("ni,ni->n", np.einsum("nij,nj->ni", W_j[t], r), r)
-        if M:
-            pts = robot.tool_points(Q, self.model.tool).reshape(n * P, 3)     # K(θ)
-            local = (pts @ Rcat - Ro).reshape(n, P, M, 3).transpose(0, 2, 1, 3)  # R_jᵀ (K - o_j)
-            rl = local.reshape(n, M, 3 * P) - mean_l[t]
-            out += np.einsum("nki,nki->n", np.einsum("nkij,nkj->nki", W_l[t], rl), rl)  # Eq. (H)
-        return np.maximum(out, 0.0)
+        return fastcost.h_sum(np.ascontiguousarray(Q, dtype=float), t.astype(np.int64), *fast)
+
+    def edge_sums(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray,
+                  add: float = 0.0) -> np.ndarray:
+        """Σ_{t=t1+1..t2} (H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t) + add) for many edges at once.
+
+        The edge cost of the planners (Sec. 3.2.2, :func:`dgmp.mcrrm.edge_cost`), one term
+        ``H(x2, t1) + add`` when t2 == t1, without storing the interpolated configurations.
+
+        Parameters
+        ----------
+        X1, X2 : ndarray, shape (E, 6)
+            Edge sources and targets, radians.
+        t1, t2 : ndarray of int, shape (E,)
+            Their slots, 0 <= t1 <= t2 < T.
+        add : float
+            Added to every term (the planners' cost floor).
+
+        Returns
+        -------
+        ndarray, shape (E,)
+        """
+        from . import fastcost
+        X1 = np.ascontiguousarray(X1, dtype=float)
+        X2 = np.ascontiguousarray(X2, dtype=float)
+        t1 = np.asarray(t1).astype(np.int64).reshape(-1)
+        t2 = np.asarray(t2).astype(np.int64).reshape(-1)
+        if X1.shape != X2.shape or X1.ndim != 2 or X1.shape[1] != len(robot.JOINT_NAMES) \
+                or t1.shape != t2.shape or len(t1) != len(X1):
+            raise ValueError(f"edge_sums: X1 {X1.shape}, X2 {X2.shape}, t1 {t1.shape}, "
+                             f"t2 {t2.shape}: expected (E, 6), (E, 6), (E,), (E,)")
+        if t1.size and (t1.min() < 0 or t2.max() >= self.T or np.any(t2 < t1)):
+            raise ValueError(f"edge_sums: slots must satisfy 0 <= t1 <= t2 < {self.T}")
+        if len(X1) == 0:
+            return np.zeros(0)
+        self._fast_sum(X1[:1], t1[:1])                                       # builds the cache
+        return fastcost.edge_sums(X1, X2, t1, t2, float(add), *self._fast)
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.

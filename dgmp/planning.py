@@ -147,6 +147,12 @@ class FlooredCost:
         """H(Q, t) + floor, shape (N,)."""
         return self.H(Q, t) + self.floor
 
+    def edge_sums(self, X1, X2, t1, t2) -> np.ndarray | None:
+        """Edge costs Σ (H + floor) over each edge's terms (E,), or None when ``H`` has no
+        ``edge_sums`` (then :func:`dgmp.mcrrm.edge_cost` sums the terms itself)."""
+        sums = getattr(self.H, "edge_sums", None)
+        return None if sums is None else sums(X1, X2, t1, t2, add=self.floor)
+
 
 class JointTermBound:
     """A cheap lower bound of ``H(Q, t) + floor``: the joint-angle term of H plus the floor.

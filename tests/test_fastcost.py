@@ -1,0 +1,87 @@
+"""The compiled cost metric (dgmp.fastcost) against the block-by-block NumPy evaluation."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dgmp import mcrrm, model, planning, robot
+from learning_demos import Pose, sugar_demos
+
+
+@pytest.fixture(scope="module")
+def sugar_metric():
+    """A model of sugar-like demonstrations and its H in a randomly placed scene."""
+    m = model.learn(sugar_demos(np.random.default_rng(0)))
+    rng = np.random.default_rng(3)
+    scene = {n: Pose(rng.uniform(-0.3, 0.3, 3), Rotation.random(random_state=rng).as_quat())
+             for n in m.landmarks}
+    return m.cost(scene)
+
+
+def test_compiled_cost_equals_the_sum_of_the_block_terms(sugar_metric):
+    """Over the whole joint range and every slot: H equals terms(Q, t).sum(1) to rounding."""
+    H = sugar_metric
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, (2000, 6))
+    t = rng.integers(0, H.T, 2000)
+    ref = H.terms(Q, t).sum(axis=1)
+    got = H(Q, t)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * ref.max())
+    assert H(Q[:1], t[0]).shape == (1,)                                  # scalar slot broadcasts
+
+
+def edge_reference(H, X1, X2, t1, t2, add):
+    """The edge sums the generic planner path computes: H at every interpolated term."""
+    P, tt, offsets = mcrrm._edge_terms(X1, X2, t1, t2)
+    return np.add.reduceat(H(P, tt) + add, offsets)
+
+
+def test_edge_sums_equal_the_cost_summed_over_the_interpolated_terms(sugar_metric):
+    """Forward edges of 1 to 300 slots and level edges (one term at x2), with a floor added."""
+    H = sugar_metric
+    rng = np.random.default_rng(1)
+    E = 400
+    t1 = rng.integers(0, H.T - 301, E)
+    t2 = t1 + rng.integers(0, 301, E)
+    t2[:50] = t1[:50]                                                    # level edges
+    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
+    X2 = np.clip(X1 + rng.normal(0, 0.3, (E, 6)), robot.LOWER, robot.UPPER)
+    got = H.edge_sums(X1, X2, t1, t2, add=0.5)
+    ref = edge_reference(H, X1, X2, t1, t2, 0.5)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    level = H.edge_sums(X1[:50], X2[:50], t1[:50], t1[:50])
+    np.testing.assert_allclose(level, H(X1[:50] + 1.0 * (X2[:50] - X1[:50]), t1[:50]), rtol=1e-14)
+    assert H.edge_sums(X1[:0], X2[:0], t1[:0], t2[:0]).shape == (0,)
+
+
+def test_planner_edge_costs_are_the_same_with_and_without_the_compiled_sums(sugar_metric):
+    """mcrrm.edge_cost takes FlooredCost.edge_sums; a cost without it gives the same values."""
+    H = sugar_metric
+    floored = planning.FlooredCost(H, 1e-3)
+    rng = np.random.default_rng(2)
+    E = 200
+    t1 = rng.integers(0, H.T - 60, E)
+    t2 = t1 + rng.integers(0, 60, E)
+    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
+    X2 = np.clip(X1 + rng.normal(0, 0.2, (E, 6)), robot.LOWER, robot.UPPER)
+    T = H.T
+    guide = H.model.joint_mean
+    cov = np.broadcast_to(0.01 * np.eye(6), (T, 6, 6))
+    free = lambda Q: np.zeros(len(Q), bool)                              # noqa: E731
+    edge = lambda A, B: np.ones(len(A), bool)                            # noqa: E731
+    fast = mcrrm.PlanningProblem(robot.LOWER, robot.UPPER, guide, cov, floored, free, edge)
+    slow = mcrrm.PlanningProblem(robot.LOWER, robot.UPPER, guide, cov,
+                                 lambda Q, t: floored(Q, t), free, edge)
+    np.testing.assert_allclose(mcrrm.edge_cost(fast, X1, X2, t1, t2),
+                               mcrrm.edge_cost(slow, X1, X2, t1, t2), rtol=1e-12)
+
+
+def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_metric):
+    H = sugar_metric
+    X = np.zeros((2, 6))
+    with pytest.raises(ValueError, match="slots"):
+        H.edge_sums(X, X, [0, 1], [1, H.T])
+    with pytest.raises(ValueError, match="slots"):
+        H.edge_sums(X, X, [2, 1], [1, 1])
+    with pytest.raises(ValueError, match="expected"):
+        H.edge_sums(X, X[:1], [0, 1], [1, 2])
