@@ -56,6 +56,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+from numba import njit
 
 from dgmp import robot
 from dgmp.scene import CHAIR_HALF_EXTENTS, TASK_TOOL, Scene
@@ -107,25 +108,38 @@ def _sd_polygon(r, z, poly):
     """Signed distance of 2-D points (r >= 0, z) to a closed profile polygon (K, 2) of a solid of revolution.
 
     Edges on the axis (r = 0 at both ends) are not surfaces of the solid: they
-    count for the inside test but not for the distance.
+    count for the inside test but not for the distance. Arrays of any (common) shape.
     """
-    best = None
-    inside = np.zeros(np.shape(r), bool)
-    k = len(poly)
-    for i in range(k):
-        (ar, az), (br, bz) = poly[i], poly[(i + 1) % k]
-        er, ez = br - ar, bz - az
-        if ar != 0.0 or br != 0.0:
-            wr, wz = r - ar, z - az
-            t = np.clip((wr * er + wz * ez) / (er * er + ez * ez), 0.0, 1.0)
-            dr, dz = wr - t * er, wz - t * ez
-            d2 = dr * dr + dz * dz
-            best = d2 if best is None else np.minimum(best, d2)
-        if ez != 0.0:                                   # crossing number, ray toward +r
-            crosses = ((az <= z) != (bz <= z)) & (r < ar + (z - az) * er / ez)
-            inside ^= crosses
-    dist = np.sqrt(best)
-    return np.where(inside, -dist, dist)
+    r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
+    out = _sd_polygon_flat(np.ascontiguousarray(r).ravel(), np.ascontiguousarray(z).ravel(),
+                           np.ascontiguousarray(poly, dtype=float))
+    return out.reshape(r.shape)
+
+
+@njit(cache=True, nogil=True)
+def _sd_polygon_flat(r, z, poly):  # pragma: no cover (compiled)
+    """:func:`_sd_polygon` of 1-D arrays r, z (N,): one compiled loop per point over the edges
+    (distance to the nearest edge; inside by the crossing number of a ray toward +r)."""
+    n, k = r.shape[0], poly.shape[0]
+    out = np.empty(n)
+    for m in range(n):
+        rm, zm = r[m], z[m]
+        best = np.inf
+        inside = False
+        for i in range(k):
+            j = i + 1 if i + 1 < k else 0
+            ar, az, br, bz = poly[i, 0], poly[i, 1], poly[j, 0], poly[j, 1]
+            er, ez = br - ar, bz - az
+            if ar != 0.0 or br != 0.0:
+                wr, wz = rm - ar, zm - az
+                t = min(max((wr * er + wz * ez) / (er * er + ez * ez), 0.0), 1.0)
+                dr, dz = wr - t * er, wz - t * ez
+                best = min(best, dr * dr + dz * dz)
+            if ez != 0.0 and ((az <= zm) != (bz <= zm)) and rm < ar + (zm - az) * er / ez:
+                inside = not inside
+        d = np.sqrt(best)
+        out[m] = -d if inside else d
+    return out
 
 
 class Primitive:
