@@ -21,6 +21,7 @@ def full_results():
             "cases": 27, "samples": 100_000, "obstacle_plan_seconds_mean": 41.0,
             "experiment_seconds": 900.0, "jobs": 2,
             "methods": {"mcrrm": {"successes": 21, "feasible": 24, "rate": 21 / 24},
+                        "mcrrm-repair": {"successes": 24, "feasible": 24, "rate": 1.0},
                         "mean": {"successes": 9, "feasible": 24, "rate": 9 / 24},
                         "rrt": {"successes": 0, "feasible": 24, "rate": 0.0}}},
         "07_table_cleaning": {"plan_seconds": 3.0, "cost": 10.0, "towel_on_table_fraction": 0.95,
@@ -89,6 +90,7 @@ def test_comparisons_are_computed_from_the_values():
     results = full_results()
     table = report.results_table(results)
     assert row(table, "DGMP successes").comparison.startswith("meets: -4 points")
+    assert row(table, "DGMP, repaired guide (ours) successes").comparison.startswith("meets: +8")
     assert row(table, "mean-trajectory successes").comparison.startswith("differs: +25")
     assert row(table, "RRT successes").comparison.startswith("meets: +0")
     assert row(table, "feasible test cases").comparison == "meets: equal"
