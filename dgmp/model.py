@@ -476,26 +476,33 @@ class CostMetric:
 
     # -- fast path of __call__: the value of terms(Q, t).sum(axis=1) to rounding
     # (tests/test_model.py), one compiled loop per configuration (dgmp.fastcost).
-    def _fast_sum(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """H(θ, t) (N,) for checked Q (N, 6) and t (N,) int; see :meth:`__call__`."""
+    def _kernel_args(self) -> tuple:
+        """The arrays of :func:`dgmp.fastcost.h_sum` after Q and t, built once and cached: the
+        chain walk, R_jᵀ as one (3, 3M) matrix, R_jᵀ o_j, and the landmark blocks' means
+        (T, M, 3P) and weights (T, M, 3P, 3P) stacked; weights symmetrised (the kernel reads
+        their upper triangles)."""
         from . import fastcost
-        fast = self.__dict__.get("_fast")
-        if fast is None:  # cached on first use: the chain walk, R_jᵀ as one (3, 3M) matrix,
-            # R_jᵀ o_j, and the landmark blocks' means (T, M, 3P) and weights (T, M, 3P, 3P)
-            # stacked; weights symmetrised (the kernel reads their upper triangles)
+        args = self.__dict__.get("_fast")
+        if args is None:
             M, P = len(self.model.landmarks), self._n_points
             mean = self.model.mean
             sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
             tool = robot.get_tool(self.model.tool)
-            fast = (np.ascontiguousarray(tool.points @ tool.mount.T), *fastcost.point_chain(),
+            args = (np.ascontiguousarray(tool.points @ tool.mount.T), *fastcost.point_chain(),
                     np.ascontiguousarray(self.R.transpose(1, 0, 2).reshape(3, 3 * M)),
                     np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
                     np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],
                     np.ascontiguousarray(mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P)),
                     np.ascontiguousarray(np.stack(sym[1:], axis=1)) if M
                     else np.zeros((len(mean), 0, 3 * P, 3 * P)))
-            self._fast = fast
-        return fastcost.h_sum(np.ascontiguousarray(Q, dtype=float), t.astype(np.int64), *fast)
+            self._fast = args
+        return args
+
+    def _fast_sum(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """H(θ, t) (N,) for checked Q (N, 6) and t (N,) int; see :meth:`__call__`."""
+        from . import fastcost
+        return fastcost.h_sum(np.ascontiguousarray(Q, dtype=float), t.astype(np.int64),
+                              *self._kernel_args())
 
     def edge_sums(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray,
                   add: float = 0.0) -> np.ndarray:
@@ -530,8 +537,7 @@ class CostMetric:
             raise ValueError(f"edge_sums: slots must satisfy 0 <= t1 <= t2 < {self.T}")
         if len(X1) == 0:
             return np.zeros(0)
-        self._fast_sum(X1[:1], t1[:1])                                       # builds the cache
-        return fastcost.edge_sums(X1, X2, t1, t2, float(add), *self._fast)
+        return fastcost.edge_sums(X1, X2, t1, t2, float(add), *self._kernel_args())
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.
