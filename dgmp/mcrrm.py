@@ -305,11 +305,17 @@ def checked_cost(problem: PlanningProblem, Q: np.ndarray, t: np.ndarray) -> np.n
     """
     if len(Q) == 0:
         return np.zeros(0)
-    h = np.asarray(problem.cost(Q, t), dtype=float)
-    if h.shape != (len(Q),):
-        raise ValueError(f"cost: expected output shape ({len(Q)},), got {h.shape}")
+    return _positive_costs(problem.cost(Q, t), len(Q), "H(θ, t)")
+
+
+def _positive_costs(h, n: int, what: str) -> np.ndarray:
+    """``h`` as a float array, checked to be (n,) finite and strictly positive (ValueError naming
+    ``what`` otherwise)."""
+    h = np.asarray(h, dtype=float)
+    if h.shape != (n,):
+        raise ValueError(f"cost: expected output shape ({n},), got {h.shape}")
     if not np.all(h > 0) or not np.all(np.isfinite(h)):
-        raise ValueError("cost: H(θ, t) must be finite and strictly positive "
+        raise ValueError(f"cost: {what} must be finite and strictly positive "
                          f"(min {np.nanmin(h)!r})")
     return h
 
@@ -498,10 +504,7 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
     if w is None:
         P, tt, offsets = _edge_terms(X1, X2, t1, t2)
         return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's slots
-    w = np.asarray(w, dtype=float)
-    if w.shape != (len(X1),) or not np.all(w > 0) or not np.all(np.isfinite(w)):
-        raise ValueError("cost: edge sums of H(θ, t) must be finite and strictly positive")
-    return w
+    return _positive_costs(w, len(X1), "edge sums of H(θ, t)")
 
 
 def expand_path(Xn: np.ndarray, tn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
