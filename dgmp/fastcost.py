@@ -7,44 +7,14 @@ landmark block, and forms the quadratic forms, each step a pass over memory; her
 loop does it per configuration (numba, compiled once and cached on disk).
 
 :func:`h_sum` is the value of :meth:`dgmp.model.CostMetric.terms` summed over its blocks, to
-rounding (``tests/test_model.py``); the walk of the chain is the one of
-:func:`dgmp.robot.tool_points`.
+rounding (``tests/test_model.py``); the walk of the chain is :func:`dgmp.robot.point_chain`, as
+in :func:`dgmp.robot.tool_points`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-from . import robot
-
-
-def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The walk from the hand frame to the base, as arrays for :func:`h_sum`.
-
-    A point v fixed in link L is ``origin_L + Rot(q_joint(L)) v`` in L's parent frame; the
-    rotation about the joint's x, y or z axis mixes two coordinates.
-
-    Returns
-    -------
-    joint : ndarray of int64, shape (S,)
-        Joint index of each step (into :data:`dgmp.robot.JOINT_NAMES`), -1 for a fixed link.
-    plane : ndarray of int64, shape (S, 2)
-        The two coordinates (i, k) the joint's rotation mixes:
-        ``v_i, v_k <- c v_i - s v_k, s v_i + c v_k``.
-    origin : ndarray, shape (S, 3)
-        The link origin in its parent frame, added after the rotation, metres.
-    """
-    joint, plane, origin = [], [], []
-    link = robot.LINK_NAMES.index("r_gripper")
-    while link >= 0:
-        _, parent, org, j, _ = robot._CHAIN[link]
-        joint.append(-1 if j is None else j)
-        plane.append(robot._PLANE[robot._AXIS_INDEX[j]] if j is not None else (0, 0))
-        origin.append(org)
-        link = parent
-    return (np.array(joint, dtype=np.int64), np.array(plane, dtype=np.int64),
-            np.array(origin, dtype=float))
 
 
 @njit(cache=True, nogil=True)
@@ -109,7 +79,7 @@ def h_sum(Q, t, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l
     hand_points : ndarray, shape (P, 3)
         Tracked tool points in the hand (``r_gripper``) frame, metres.
     joint, plane, origin
-        The chain walk of :func:`point_chain`.
+        The chain walk of :func:`dgmp.robot.point_chain`.
     Rcat : ndarray, shape (3, 3M)
         ``[R_1 ... R_M]``, landmark-to-world rotations side by side (``p @ Rcat`` gives
         ``R_jᵀ p`` for every landmark j).

@@ -481,14 +481,13 @@ class CostMetric:
         chain walk, R_jᵀ as one (3, 3M) matrix, R_jᵀ o_j, and the landmark blocks' means
         (T, M, 3P) and weights (T, M, 3P, 3P) stacked; weights symmetrised (the kernel reads
         their upper triangles)."""
-        from . import fastcost
         args = self.__dict__.get("_fast")
         if args is None:
             M, P = len(self.model.landmarks), self._n_points
             mean = self.model.mean
             sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
             tool = robot.get_tool(self.model.tool)
-            args = (np.ascontiguousarray(tool.points @ tool.mount.T), *fastcost.point_chain(),
+            args = (np.ascontiguousarray(tool.points @ tool.mount.T), *robot.point_chain(),
                     np.ascontiguousarray(self.R.transpose(1, 0, 2).reshape(3, 3 * M)),
                     np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
                     np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],

@@ -84,6 +84,7 @@ is soft and may touch the table).
 
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -661,6 +662,40 @@ def fk(Q, tool="spoon") -> Kinematics:
     return Kinematics(frames, points)
 
 
+def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The walk from the hand frame to the base, as arrays (:func:`tool_points`, and the compiled
+    cost of :mod:`dgmp.fastcost`).
+
+    A point v fixed in link L is ``origin_L + Rot(q_joint(L)) v`` in L's parent frame; the
+    rotation about the joint's x, y or z axis mixes two coordinates.
+
+    Returns
+    -------
+    joint : ndarray of int64, shape (S,)
+        Joint index of each step (into :data:`JOINT_NAMES`), -1 for a fixed link.
+    plane : ndarray of int64, shape (S, 2)
+        The two coordinates (i, k) the joint's rotation mixes:
+        ``v_i, v_k <- c v_i - s v_k, s v_i + c v_k``.
+    origin : ndarray, shape (S, 3)
+        The link origin in its parent frame, added after the rotation, metres.
+
+    Computed once; the arrays are read-only.
+    """
+    joint, plane, origin = [], [], []
+    link = LINK_NAMES.index("r_gripper")
+    while link >= 0:
+        _, parent, org, j, _ = _CHAIN[link]
+        joint.append(-1 if j is None else j)
+        plane.append(_PLANE[_AXIS_INDEX[j]] if j is not None else (0, 0))
+        origin.append(org)
+        link = parent
+    out = (np.array(joint, dtype=np.int64), np.array(plane, dtype=np.int64),
+           np.array(origin, dtype=float))
+    for a in out:
+        a.setflags(write=False)                           # cached: shared by every caller
+    return out
+
+
 def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
     """World positions of points fixed in the ``r_gripper`` (hand) frame, without link frames.
 
@@ -683,17 +718,13 @@ def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
     """
     cos, sin = np.cos(Q.T), np.sin(Q.T)                   # (6, N)
     v = [local[:, a, None] for a in range(3)]             # coordinates, each (P, 1) then (P, N)
-    link = LINK_NAMES.index("r_gripper")
-    while link >= 0:
-        _, parent, origin, joint, _ = _CHAIN[link]
-        if joint is not None:                             # v <- Rot(q_joint) v
-            i, k = _PLANE[_AXIS_INDEX[joint]]
+    for joint, (i, k), origin in zip(*point_chain()):
+        if joint >= 0:                                    # v <- Rot(q_joint) v
             c, s = cos[joint], sin[joint]
             v[i], v[k] = c * v[i] - s * v[k], s * v[i] + c * v[k]
         for a in range(3):                                # v <- origin + v
             if origin[a] != 0.0:
                 v[a] = v[a] + origin[a]
-        link = parent
     out = np.empty((Q.shape[0], local.shape[0], 3))
     for a in range(3):
         out[:, :, a] = np.broadcast_to(v[a], (local.shape[0], Q.shape[0])).T
