@@ -18,7 +18,7 @@ Every random choice is seeded from the base seed and the (case id, method) pair
 table is the same for any ``jobs`` (up to the wall-clock column ``plan_seconds``).  Cases run
 in parallel in worker processes started with ``forkserver`` (``spawn`` where that is not
 available), never ``fork`` (PyBullet and BLAS threads do not survive it), each with
-single-threaded BLAS.  Any exception inside a case becomes that row's ``status``
+single-threaded BLAS and numba.  Any exception inside a case becomes that row's ``status``
 (``"error: ..."``), never a crash of the run.
 
 Columns (``RESULTS.csv``, DESIGN.md): ``case, method, feasible, success, spilled_fraction,
@@ -58,8 +58,9 @@ CONVERGE_WINDOW = planning.CONVERGE_WINDOW
 stopping rule of :mod:`dgmp.planning` (stop when the best cost fell by at most
 ``planning.CONVERGE_RTOL`` over this many samples); the budget stays the paper's 100,000
 samples.  ``None`` runs every plan to the full budget (the paper's protocol)."""
-_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                 "BLIS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "BLIS_NUM_THREADS", "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")
+"""Thread counts set to 1 in worker processes: BLAS, and numba's (the compiled edge costs)."""
 
 
 def case_seed(seed: int, case_id: str, method: str) -> int:
@@ -261,10 +262,11 @@ def _worker(case_id, scene, *args):
 
 
 @contextmanager
-def _single_threaded_blas():
-    """Set the BLAS thread variables to 1 while worker processes start (they inherit them)."""
-    saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
-    os.environ.update({k: "1" for k in _BLAS_THREADS})
+def _single_threaded_workers():
+    """Set the BLAS and numba thread variables to 1 while worker processes start (they inherit
+    them): the workers already share the cores."""
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
     try:
         yield
     finally:
@@ -375,7 +377,7 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
                 done[cid] = run_case(cid, sc, model, *args)
                 bar.update()
         else:
-            with _single_threaded_blas():
+            with _single_threaded_workers():
                 pool = ProcessPoolExecutor(max_workers=min(int(jobs), len(cases)),
                                            mp_context=_context(), initializer=_init_worker,
                                            initargs=(model,))

@@ -6,37 +6,110 @@ kinematic chain, gathers the slot's means and 6 x 6 weights for the joint block 
 landmark block, and forms the quadratic forms, each step a pass over memory; here one compiled
 loop does it per configuration (numba, compiled once and cached on disk).
 
+Three things make one evaluation cheap:
+
+* **One quadratic for all landmarks.** The landmark terms of slot t are a quadratic in the
+  world tool points K (3P,): Σ_j (B_jᵀ K - m_tj)ᵀ W_tj (B_jᵀ K - m_tj), B_j the landmark's
+  rotation for every point. :func:`landmark_quadratic` writes it once per slot around a point
+  K̂_t as c_t + 2 g_tᵀ Δ + Δᵀ A_t Δ, Δ = K - K̂_t, A_t = Σ_j B_j W_tj B_jᵀ; the identity is
+  exact for any K̂_t, and with K̂_t the minimiser (g_t ≈ 0) the three parts are non-negative,
+  so nothing cancels. M landmark forms of 3P x 3P become one.
+* **Angles in arithmetic progression.** Along an edge the joint angles of the terms are
+  x1 + j δ; their sines and cosines follow by rotation (two products and a sum each) from the
+  first term's, instead of 12 calls per term.
+* **Edges in parallel.** :func:`edge_sums` splits the edges in blocks over numba's threads
+  (``NUMBA_NUM_THREADS``, default every core; the experiment's worker processes use one).
+
 :func:`h_sum` is the value of :meth:`dgmp.model.CostMetric.terms` summed over its blocks, to
-rounding (``tests/test_model.py``); the walk of the chain is :func:`dgmp.robot.point_chain`, as
-in :func:`dgmp.robot.tool_points`.
+rounding (``tests/test_fastcost.py``); the walk of the chain is :func:`dgmp.robot.point_chain`,
+as in :func:`dgmp.robot.tool_points`.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
-@njit(cache=True, nogil=True)
-def _h(q, tm, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l, W_l,
-       r, c, s, v, world, rl):  # pragma: no cover (compiled)
-    """H(q, tm) of one configuration q (D,); r, c, s (D,), v (3,), world (P, 3), rl (3P,)
-    are scratch."""
+def landmark_quadratic(Rcat: np.ndarray, Ro: np.ndarray, mean_l: np.ndarray,
+                       W_l: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The landmark terms of every slot as one quadratic in the world tool points.
+
+    For slot t, Σ_j (B_jᵀ K - m_tj)ᵀ W_tj (B_jᵀ K - m_tj) = c_t + 2 g_tᵀ Δ + Δᵀ A_t Δ with
+    Δ = K - K̂_t, where K (3P,) stacks the P tool points in the world frame, B_j (3P, 3P) is
+    block-diagonal with the landmark rotation R_j, and m_tj = R_jᵀ o_j + x̂_t^(j).
+
+    Parameters
+    ----------
+    Rcat : ndarray, shape (3, 3M)
+        ``[R_1 ... R_M]``, landmark-to-world rotations side by side.
+    Ro : ndarray, shape (3M,)
+        ``R_jᵀ o_j`` side by side, metres.
+    mean_l : ndarray, shape (T, M, 3P)
+        Tool-point means in each landmark frame, metres.
+    W_l : ndarray, shape (T, M, 3P, 3P)
+        Landmark-block weights, symmetric, 1/m².
+
+    Returns
+    -------
+    A : ndarray, shape (T, 3P, 3P)
+        Σ_j B_j W_tj B_jᵀ, symmetric.
+    K_hat : ndarray, shape (T, 3P)
+        The minimiser of the slot's landmark terms (metres), where A_t is singular a
+        least-squares point.
+    g : ndarray, shape (T, 3P)
+        Half the gradient at K_hat, Σ_j B_j W_tj (B_jᵀ K̂_t - m_tj) (≈ 0, kept for exactness).
+    c : ndarray, shape (T,)
+        The landmark terms at K_hat, >= 0.
+
+    Without landmarks (M = 0) the arrays are empty, (T, 0, 0), (T, 0), (T, 0), and zeros (T,),
+    and the kernels skip the term.
+    """
+    T, M, n = mean_l.shape
+    if M == 0:
+        return np.zeros((T, 0, 0)), np.zeros((T, 0)), np.zeros((T, 0)), np.zeros(T)
+    P = n // 3
+    A, b = np.zeros((T, n, n)), np.zeros((T, n))
+    parts = []
+    for j in range(M):
+        B = np.kron(np.eye(P), Rcat[:, 3 * j:3 * j + 3])
+        m = np.tile(Ro[3 * j:3 * j + 3], P)[None, :] + mean_l[:, j]
+        BW = np.einsum("ik,tkl->til", B, W_l[:, j])
+        A += BW @ B.T
+        b += np.einsum("til,tl->ti", BW, m)
+        parts.append((B, m))
+    A = 0.5 * (A + A.transpose(0, 2, 1))
+    K_hat = np.zeros((T, n))
+    for t in range(T):
+        K_hat[t] = np.linalg.lstsq(A[t], b[t], rcond=None)[0]
+    g, c = np.zeros((T, n)), np.zeros(T)
+    for (B, m), W in zip(parts, W_l.transpose(1, 0, 2, 3)):
+        res = K_hat @ B - m                                   # B_jᵀ K̂_t - m_tj, (T, n)
+        Wr = np.einsum("tkl,tl->tk", W, res)
+        g += Wr @ B.T
+        c += np.einsum("tk,tk->t", res, Wr)
+    return A, K_hat, g, np.maximum(c, 0.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
+       r, v, dk):  # pragma: no cover (compiled)
+    """H(q, tm) of one configuration q (D,) whose cosines and sines are c, s (D,); r (D,),
+    v (3,), dk (3P,) are scratch."""
     D = q.shape[0]
     P = hand_points.shape[0]
-    M = mean_l.shape[1]
-    S = joint.shape[0]
+    n = 3 * P
     for i in range(D):
         r[i] = q[i] - mean_j[tm, i]
-        c[i] = np.cos(q[i])
-        s[i] = np.sin(q[i])
-    h = 0.0                                   # half of Σ rᵀ W r: W is symmetric
+    h = 0.0                                   # rᵀ W r from the upper triangle: W is symmetric
     for i in range(D):
         acc = 0.5 * W_j[tm, i, i] * r[i]
         for k in range(i + 1, D):
             acc += W_j[tm, i, k] * r[k]
         h += acc * r[i]
-    if M > 0:
+    h *= 2.0
+    if A.shape[1] > 0:
+        S = joint.shape[0]
         for p in range(P):                    # K(θ): the chain walked back from the hand
             v[0], v[1], v[2] = hand_points[p, 0], hand_points[p, 1], hand_points[p, 2]
             for st in range(S):
@@ -49,25 +122,20 @@ def _h(q, tm, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l, 
                 v[0] += origin[st, 0]
                 v[1] += origin[st, 1]
                 v[2] += origin[st, 2]
-            world[p, 0], world[p, 1], world[p, 2] = v[0], v[1], v[2]
-    for lm in range(M):
-        for p in range(P):                    # R_jᵀ (K - o_j) - x̂_t^(j)
             for a in range(3):
-                col = 3 * lm + a
-                rl[3 * p + a] = (world[p, 0] * Rcat[0, col] + world[p, 1] * Rcat[1, col]
-                                 + world[p, 2] * Rcat[2, col] - Ro[col]
-                                 - mean_l[tm, lm, 3 * p + a])
-        for i in range(3 * P):
-            acc = 0.5 * W_l[tm, lm, i, i] * rl[i]
-            for k in range(i + 1, 3 * P):
-                acc += W_l[tm, lm, i, k] * rl[k]
-            h += acc * rl[i]
-    h *= 2.0
+                dk[3 * p + a] = v[a] - K_hat[tm, 3 * p + a]
+        hl = 0.0                              # c + 2 gᵀΔ + ΔᵀAΔ (landmark_quadratic)
+        for i in range(n):
+            acc = 0.5 * A[tm, i, i] * dk[i] + 2.0 * g[tm, i]
+            for k in range(i + 1, n):
+                acc += A[tm, i, k] * dk[k]
+            hl += acc * dk[i]
+        h += c_l[tm] + 2.0 * hl
     return h if h > 0.0 else 0.0
 
 
 @njit(cache=True, nogil=True)
-def h_sum(Q, t, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l, W_l):  # pragma: no cover (compiled)
+def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
     """H(θ, t) for each configuration: the joint term plus every landmark term (Eq. (H)).
 
     Parameters
@@ -80,19 +148,13 @@ def h_sum(Q, t, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l
         Tracked tool points in the hand (``r_gripper``) frame, metres.
     joint, plane, origin
         The chain walk of :func:`dgmp.robot.point_chain`.
-    Rcat : ndarray, shape (3, 3M)
-        ``[R_1 ... R_M]``, landmark-to-world rotations side by side (``p @ Rcat`` gives
-        ``R_jᵀ p`` for every landmark j).
-    Ro : ndarray, shape (3M,)
-        ``R_jᵀ o_j`` side by side.
     mean_j : ndarray, shape (T, 6)
         Joint means θ̂_t, radians.
     W_j : ndarray, shape (T, 6, 6)
         Joint-block weights, symmetric.
-    mean_l : ndarray, shape (T, M, 3P)
-        Tool-point means in each landmark frame, metres.
-    W_l : ndarray, shape (T, M, 3P, 3P)
-        Landmark-block weights, symmetric.
+    A, K_hat, g, c_l
+        The landmark terms as one quadratic per slot (:func:`landmark_quadratic`; (T, 0, 0),
+        (T, 0), (T, 0), (T,) without landmarks).
 
     Returns
     -------
@@ -100,24 +162,65 @@ def h_sum(Q, t, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j, mean_l
         H, clipped at 0 from below (rounding of a positive semi-definite form).
     """
     n, D = Q.shape
-    P = hand_points.shape[0]
     out = np.empty(n)
     r, c, s, v = np.empty(D), np.empty(D), np.empty(D), np.empty(3)
-    world, rl = np.empty((P, 3)), np.empty(3 * P)
+    dk = np.empty(A.shape[1])
     for m in range(n):
-        out[m] = _h(Q[m], t[m], hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j,
-                    mean_l, W_l, r, c, s, v, world, rl)
+        for i in range(D):
+            c[i] = np.cos(Q[m, i])
+            s[i] = np.sin(Q[m, i])
+        out[m] = _h(Q[m], t[m], c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
+                    g, c_l, r, v, dk)
     return out
 
 
-@njit(cache=True, nogil=True)
-def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, Rcat, Ro, mean_j, W_j,
-              mean_l, W_l):  # pragma: no cover (compiled)
+@njit(cache=True, nogil=True, inline="always")
+def _edge_block(lo, hi, X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j,
+                A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
+    """out[e] for the edges lo <= e < hi (see :func:`edge_sums`)."""
+    D = X1.shape[1]
+    q = np.empty(D)
+    r, c, s, v = np.empty(D), np.empty(D), np.empty(D), np.empty(3)
+    cd, sd = np.empty(D), np.empty(D)
+    dk = np.empty(A.shape[1])
+    for e in range(lo, hi):
+        dt = t2[e] - t1[e]
+        n = dt if dt > 0 else 1
+        acc = 0.0
+        for j in range(1, n + 1):
+            frac = j / dt if dt > 0 else 1.0
+            for i in range(D):
+                q[i] = X1[e, i] + frac * (X2[e, i] - X1[e, i])
+            if j == 1 or n < 3:
+                for i in range(D):
+                    c[i] = np.cos(q[i])
+                    s[i] = np.sin(q[i])
+                if n >= 3:                    # the rotation by δ = (x2 - x1) / dt
+                    for i in range(D):
+                        step = (X2[e, i] - X1[e, i]) / dt
+                        cd[i] = np.cos(step)
+                        sd[i] = np.sin(step)
+            else:
+                for i in range(D):
+                    ci = c[i] * cd[i] - s[i] * sd[i]
+                    s[i] = s[i] * cd[i] + c[i] * sd[i]
+                    c[i] = ci
+            acc += _h(q, t1[e] + (j if dt > 0 else 0), c, s, hand_points, joint, plane, origin,
+                      mean_j, W_j, A, K_hat, g, c_l, r, v, dk) + add
+        out[e] = acc
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g,
+              c_l):  # pragma: no cover (compiled)
     """Σ (H + add) over the interpolated terms of many edges (the edge cost of Sec. 3.2.2).
 
     Edge e with t2 > t1 has the terms ``x1 + (j / (t2 - t1)) (x2 - x1)`` at slot t1 + j,
     j = 1 .. t2 - t1; with t2 == t1 the one term ``x1 + 1.0 (x2 - x1)`` at slot t1: the points
-    of :func:`dgmp.mcrrm._edge_terms`, computed the same way, without storing them.
+    of :func:`dgmp.mcrrm._edge_terms`, computed the same way, without storing them. The
+    sines and cosines of an edge's third and later terms come by rotation from the first's
+    (the terms' angles are in arithmetic progression; rounding grows by about 1e-16 a term).
+    Blocks of edges run on numba's threads; each edge's sum is the same for any thread count.
 
     Parameters
     ----------
@@ -127,28 +230,17 @@ def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, Rcat, Ro, 
         Their slots, t2 >= t1.
     add : float
         Added to every term (the cost floor).
-    hand_points, joint, ..., W_l
+    hand_points, joint, ..., c_l
         As for :func:`h_sum`.
 
     Returns
     -------
     ndarray, shape (E,)
     """
-    E, D = X1.shape
-    P = hand_points.shape[0]
+    E = X1.shape[0]
     out = np.empty(E)
-    q = np.empty(D)
-    r, c, s, v = np.empty(D), np.empty(D), np.empty(D), np.empty(3)
-    world, rl = np.empty((P, 3)), np.empty(3 * P)
-    for e in range(E):
-        dt = t2[e] - t1[e]
-        n = dt if dt > 0 else 1
-        acc = 0.0
-        for j in range(1, n + 1):
-            frac = j / dt if dt > 0 else 1.0
-            for i in range(D):
-                q[i] = X1[e, i] + frac * (X2[e, i] - X1[e, i])
-            acc += _h(q, t1[e] + (j if dt > 0 else 0), hand_points, joint, plane, origin, Rcat,
-                      Ro, mean_j, W_j, mean_l, W_l, r, c, s, v, world, rl) + add
-        out[e] = acc
+    blocks = max(1, min(64, E // 256))
+    for b in prange(blocks):
+        _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, t1, t2, add, hand_points,
+                    joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, out)
     return out

@@ -478,22 +478,25 @@ class CostMetric:
     # (tests/test_model.py), one compiled loop per configuration (dgmp.fastcost).
     def _kernel_args(self) -> tuple:
         """The arrays of :func:`dgmp.fastcost.h_sum` after Q and t, built once and cached: the
-        chain walk, R_jᵀ as one (3, 3M) matrix, R_jᵀ o_j, and the landmark blocks' means
-        (T, M, 3P) and weights (T, M, 3P, 3P) stacked; weights symmetrised (the kernel reads
-        their upper triangles)."""
+        chain walk, the joint block's means (T, 6) and weights (T, 6, 6), and the landmark
+        blocks as one quadratic per slot (:func:`dgmp.fastcost.landmark_quadratic`); weights
+        symmetrised (the kernels read their upper triangles)."""
         args = self.__dict__.get("_fast")
         if args is None:
+            from . import fastcost
             M, P = len(self.model.landmarks), self._n_points
             mean = self.model.mean
             sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
             tool = robot.get_tool(self.model.tool)
+            W_l = (np.stack(sym[1:], axis=1) if M
+                   else np.zeros((len(mean), 0, 3 * P, 3 * P)))
+            quadratic = fastcost.landmark_quadratic(
+                self.R.transpose(1, 0, 2).reshape(3, 3 * M),
+                np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
+                mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P), W_l)
             args = (np.ascontiguousarray(tool.points @ tool.mount.T), *robot.point_chain(),
-                    np.ascontiguousarray(self.R.transpose(1, 0, 2).reshape(3, 3 * M)),
-                    np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
                     np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],
-                    np.ascontiguousarray(mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P)),
-                    np.ascontiguousarray(np.stack(sym[1:], axis=1)) if M
-                    else np.zeros((len(mean), 0, 3 * P, 3 * P)))
+                    *(np.ascontiguousarray(a) for a in quadratic))
             self._fast = args
         return args
 

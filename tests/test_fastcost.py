@@ -85,3 +85,48 @@ def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_me
         H.edge_sums(X, X, [2, 1], [1, 1])
     with pytest.raises(ValueError, match="expected"):
         H.edge_sums(X, X[:1], [0, 1], [1, 2])
+
+
+def test_landmark_quadratic_equals_the_sum_of_the_landmark_forms(sugar_metric):
+    """c + 2 gᵀΔ + ΔᵀAΔ equals Σ_j (B_jᵀK - m_j)ᵀ W_j (B_jᵀK - m_j) at random tool points."""
+    from dgmp import fastcost
+    H = sugar_metric
+    hand, joint, plane, origin, mean_j, W_j, A, K_hat, g, c = H._kernel_args()
+    M, P = len(H.model.landmarks), hand.shape[0]
+    rng = np.random.default_rng(4)
+    t = rng.integers(0, H.T, 300)
+    K = K_hat[t] + rng.normal(0, 0.05, (300, 3 * P))
+    ref = np.zeros(300)
+    W = [0.5 * (w + w.transpose(0, 2, 1)) for w in H.model.weight[1:]]
+    for j in range(M):
+        res = ((K.reshape(300, P, 3) - H.o[j]) @ H.R[j]).reshape(300, 3 * P) \
+            - H.model.mean[t, 6 + 3 * P * j:6 + 3 * P * (j + 1)]          # R_jᵀ (K - o_j) - x̂
+        ref += np.einsum("ni,nik,nk->n", res, W[j][t], res)
+    d = K - K_hat[t]
+    got = c[t] + 2 * np.einsum("ni,ni->n", g[t], d) + np.einsum("ni,nik,nk->n", d, A[t], d)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert np.all(c >= 0) and np.abs(g).max() < 1e-6 * np.abs(A).max()  # K_hat: the minimiser
+    # no landmarks: empty arrays, the kernels skip the term
+    A0, K0, g0, c0 = fastcost.landmark_quadratic(np.zeros((3, 0)), np.zeros(0),
+                                                 np.zeros((5, 0, 6)), np.zeros((5, 0, 6, 6)))
+    assert A0.shape == (5, 0, 0) and K0.shape == g0.shape == (5, 0) and not c0.any()
+
+
+def test_edge_sums_do_not_depend_on_the_thread_count(sugar_metric):
+    """Blocks of edges on numba's threads: bitwise the same sums with one thread."""
+    import numba
+    H = sugar_metric
+    rng = np.random.default_rng(5)
+    E = 5000
+    t1 = rng.integers(0, H.T - 40, E)
+    t2 = t1 + rng.integers(0, 40, E)
+    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
+    X2 = np.clip(X1 + rng.normal(0, 0.2, (E, 6)), robot.LOWER, robot.UPPER)
+    many = H.edge_sums(X1, X2, t1, t2)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = H.edge_sums(X1, X2, t1, t2)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(one, many)
