@@ -74,18 +74,19 @@ def landmark_quadratic(Rcat: np.ndarray, Ro: np.ndarray, mean_l: np.ndarray,
     for j in range(M):
         B = np.kron(np.eye(P), Rcat[:, 3 * j:3 * j + 3])
         m = np.tile(Ro[3 * j:3 * j + 3], P)[None, :] + mean_l[:, j]
-        BW = np.einsum("ik,tkl->til", B, W_l[:, j])
+        BW = B @ W_l[:, j]                                     # (T, n, n)
         A += BW @ B.T
-        b += np.einsum("til,tl->ti", BW, m)
+        b += (BW @ m[:, :, None])[:, :, 0]
         parts.append((B, m))
     A = 0.5 * (A + A.transpose(0, 2, 1))
-    K_hat = np.zeros((T, n))
-    for t in range(T):
-        K_hat[t] = np.linalg.lstsq(A[t], b[t], rcond=None)[0]
+    try:
+        K_hat = np.linalg.solve(A, b[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:                             # a singular slot: least squares
+        K_hat = np.stack([np.linalg.lstsq(a, v, rcond=None)[0] for a, v in zip(A, b)])
     g, c = np.zeros((T, n)), np.zeros(T)
     for (B, m), W in zip(parts, W_l.transpose(1, 0, 2, 3)):
         res = K_hat @ B - m                                   # B_jᵀ K̂_t - m_tj, (T, n)
-        Wr = np.einsum("tkl,tl->tk", W, res)
+        Wr = (W @ res[:, :, None])[:, :, 0]
         g += Wr @ B.T
         c += np.einsum("tk,tk->t", res, Wr)
     return A, K_hat, g, np.maximum(c, 0.0)
