@@ -244,3 +244,27 @@ def test_revolved_signed_distance_matches_the_vectorised_reference():
         assert got.shape == r.shape
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
         assert (got < 0).any() and (got > 0).any()
+
+
+def test_compiled_bounds_equal_the_numpy_steps(tmp_path):
+    """dgmp.fastcollide's loop gives Checker._bounds_numpy's bounds (clearance) and collisions
+    in scenes with every primitive kind: vessels, cylinder, box, sphere, mesh hull, towel rule."""
+    path = tmp_path / "wedge.obj"
+    trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
+    sugar, cleaning = tasks.nominal_scene("sugar"), tasks.nominal_scene("cleaning")
+    q = np.array([0.3, 0.0, 0.0, np.sqrt(1 - 0.09)])
+    checkers = [Checker(sc, tool) for sc, tool in SCENES.values()] + [
+        Checker(sugar.with_obstacles(
+            Obstacle("box", Pose([0.26, -0.05, 0.30], q), {"extents": [0.06, 0.04, 0.1]}, "box"),
+            Obstacle("sphere", Pose([0.22, 0.05, 0.35]), {"radius": 0.03}, "ball"),
+            Obstacle("mesh", Pose([0.30, 0.0, 0.28], q), {"file": str(path), "scale": 1.0}, "wedge")),
+            "spoon", obstacle_pad=0.01),
+        Checker(cleaning, "towel", towel_depth=0.005)]
+    rng = np.random.default_rng(15)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(3000, 6))
+    for checker in checkers:
+        fast, ref = checker._bounds(Q, 0.05, False), checker._bounds_numpy(Q, 0.05, False)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+        hit = checker._bounds(Q, checker.margin, True) < checker.margin
+        np.testing.assert_array_equal(hit, checker._bounds_numpy(Q, checker.margin, True) < checker.margin)
+        assert 0 < hit.sum() < len(Q)

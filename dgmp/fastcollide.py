@@ -1,0 +1,286 @@
+"""Compiled core of the collision checker: one loop per configuration over the sphere groups.
+
+:class:`dgmp.collision.Checker` answers for a batch of configurations with NumPy steps over
+its sphere groups and their tests (about 25 group tests, each a dozen array operations), so a
+call of a hundred configurations costs about 2 ms whatever its size. Here the same bounds are
+computed by one compiled loop per configuration, from flat tables built once per checker
+(:func:`pack`): the primitives, the distance grids and the groups with their tests. The link
+frames stay NumPy (``Checker._poses``, vectorised over the batch).
+
+The formulas are those of :mod:`dgmp.collision` (``Primitive.sd`` and ``bound``,
+``DistanceGrid.bound`` and ``exact``, ``_Test.coarse`` and ``fine``, the hip table);
+``tests/test_collision.py`` compares both to rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+HALFSPACE, SPHERE, CAPSULE, BOX, CYLINDER, REVOLVED, HULL = range(7)
+KINDS = {"halfspace": HALFSPACE, "sphere": SPHERE, "capsule": CAPSULE, "box": BOX,
+         "cylinder": CYLINDER, "revolved": REVOLVED, "hull": HULL}
+FRAMES = ("world", "torso", "RBicep")
+LINKS = ("RBicep", "RForeArm", "r_wrist", "tool")
+
+# columns of the primitive table (one row of floats per primitive)
+_C, _ROT, _RAD, _HALF, _A, _B, _Z, _HH, _PAD, _BSC, _BSR, _HASBS, _HASROT, _KIND, _G0, _G1 = (
+    0, 3, 12, 13, 16, 19, 22, 23, 24, 25, 28, 29, 30, 31, 32, 33)
+_NPAR = 34
+# columns of the grid table: values offset, strides (3), top index (3), lo (3), step, exact
+# primitives (first, end) in the grid-primitive list
+_GOFF, _GSTR, _GTOP, _GLO, _GSTEP, _GP0, _GP1 = 0, 1, 4, 7, 10, 11, 12
+_NGRID = 13
+
+
+def _prim_row(prim, geo: list) -> np.ndarray:
+    """A primitive's row; its profile (r, z pairs) or hull planes (n, offset) go to ``geo``."""
+    row = np.zeros(_NPAR)
+    p = prim.p
+    centre = p.get("center", p.get("origin"))
+    if centre is not None:
+        row[_C:_C + 3] = centre
+    rot = p.get("rot")
+    row[_ROT:_ROT + 9] = (np.eye(3) if rot is None else rot).ravel()
+    row[_HASROT] = rot is not None
+    row[_RAD] = float(p.get("radius", 0.0))
+    if "half" in p:
+        row[_HALF:_HALF + 3] = p["half"]
+    if "a" in p:
+        row[_A:_A + 3], row[_B:_B + 3] = p["a"], p["b"]
+    row[_Z] = float(p.get("z", 0.0))
+    row[_HH] = float(p.get("half_height", 0.0))
+    row[_PAD] = prim.pad
+    if prim.bsphere is not None:
+        row[_BSC:_BSC + 3], row[_BSR], row[_HASBS] = prim.bsphere[0], prim.bsphere[1], 1.0
+    row[_KIND] = KINDS[prim.kind]
+    extra = (p["profile"].ravel() if prim.kind == "revolved" else
+             np.c_[p["normals"], p["offsets"]].ravel() if prim.kind == "hull" else np.zeros(0))
+    row[_G0] = sum(len(g) for g in geo)
+    row[_G1] = row[_G0] + len(extra)
+    geo.append(extra)
+    return row
+
+
+def pack(checker) -> tuple:
+    """Flat tables of a checker's groups, tests, grids and primitives: the arguments of
+    :func:`bounds` after ``threshold`` and ``stop_at_hit``'s torso table."""
+    prims, index = [], {}
+
+    def prim_ids(plist):
+        out = []
+        for p in plist:
+            if id(p) not in index:
+                index[id(p)] = len(prims)
+                prims.append(p)
+            out.append(index[id(p)])
+        return out
+
+    grids, grid_index = [], {}
+    test_rows, test_prims = [], []     # (frame, grid or -1, first, end) of a prim-id list
+    g_rows, g_centres, g_radii, g_mid = [], [], [], []
+    for grp in checker.groups:
+        first_test = len(test_rows)
+        for t in grp["tests"]:
+            lo = len(test_prims)
+            gid = -1
+            if t.grid is not None:
+                gid = grid_index.setdefault(id(t.grid), len(grids))
+                if gid == len(grids):
+                    grids.append(t.grid)
+            else:
+                test_prims.extend(prim_ids(t.prims))
+            test_rows.append((FRAMES.index(t.frame), gid, lo, len(test_prims)))
+        s0 = sum(len(c) for c in g_centres)
+        g_centres.append(grp["centers"])
+        g_radii.append(grp["radii"])
+        g_rows.append((LINKS.index(grp["link"]), first_test, len(test_rows), s0,
+                       s0 + len(grp["centers"])))
+        g_mid.append((*grp["mid"], grp["rad"]))
+    values, gtab, grid_prims, offset = [], [], [], 0
+    for g in grids:
+        lo = len(grid_prims)
+        grid_prims.extend(prim_ids(g.prims))
+        gtab.append((offset, *g._strides, *g._hi_index, *g.lo, g.step, lo, len(grid_prims)))
+        values.append(g.values)
+        offset += len(g.values)
+    geo: list = []
+    par = np.vstack([_prim_row(p, geo) for p in prims]) if prims else np.zeros((0, _NPAR))
+    return (np.asarray(g_rows, np.int64).reshape(-1, 5), np.asarray(g_mid, float).reshape(-1, 4),
+            np.vstack(g_centres).astype(float), np.concatenate(g_radii).astype(float),
+            np.asarray(test_rows, np.int64).reshape(-1, 4), np.asarray(test_prims, np.int64),
+            np.concatenate(values) if values else np.zeros(0, np.float32),
+            np.asarray(gtab, float).reshape(-1, _NGRID), np.asarray(grid_prims, np.int64),
+            par, np.concatenate(geo + [np.zeros(0)]).astype(float))
+
+
+# The helpers take a point as three floats and at most two arrays: numba reference-counts
+# every array a function handles, and with a dozen array arguments that cost 100 ns a call.
+
+@njit(cache=True, nogil=True, inline="always")
+def _local(x, y, z, par, i):  # pragma: no cover (compiled)
+    """(x, y, z) in primitive i's frame (centre, axes = columns of rot)."""
+    x, y, z = x - par[i, _C], y - par[i, _C + 1], z - par[i, _C + 2]
+    if par[i, _HASROT] == 0.0:
+        return x, y, z
+    r = _ROT
+    return (x * par[i, r + 0] + y * par[i, r + 3] + z * par[i, r + 6],
+            x * par[i, r + 1] + y * par[i, r + 4] + z * par[i, r + 7],
+            x * par[i, r + 2] + y * par[i, r + 5] + z * par[i, r + 8])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sd(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
+    """Primitive.sd: signed distance of a point to primitive i, pad included."""
+    k = int(par[i, _KIND])
+    if k == HALFSPACE:
+        d = pz - par[i, _Z]
+    elif k == SPHERE:
+        x, y, z = px - par[i, _C], py - par[i, _C + 1], pz - par[i, _C + 2]
+        d = np.sqrt(x * x + y * y + z * z) - par[i, _RAD]
+    elif k == CAPSULE:
+        abx, aby, abz = par[i, _B] - par[i, _A], par[i, _B + 1] - par[i, _A + 1], par[i, _B + 2] - par[i, _A + 2]
+        ax, ay, az = px - par[i, _A], py - par[i, _A + 1], pz - par[i, _A + 2]
+        t = (ax * abx + ay * aby + az * abz) / (abx * abx + aby * aby + abz * abz)
+        t = min(max(t, 0.0), 1.0)
+        x, y, z = ax - t * abx, ay - t * aby, az - t * abz
+        d = np.sqrt(x * x + y * y + z * z) - par[i, _RAD]
+    elif k == BOX:
+        x, y, z = _local(px, py, pz, par, i)
+        ex, ey, ez = abs(x) - par[i, _HALF], abs(y) - par[i, _HALF + 1], abs(z) - par[i, _HALF + 2]
+        ox, oy, oz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
+        d = np.sqrt(ox * ox + oy * oy + oz * oz) + min(max(max(ex, ey), ez), 0.0)
+    elif k == CYLINDER:
+        x, y, z = _local(px, py, pz, par, i)
+        qx, qy = np.sqrt(x * x + y * y) - par[i, _RAD], abs(z) - par[i, _HH]
+        ox, oy = max(qx, 0.0), max(qy, 0.0)
+        d = np.sqrt(ox * ox + oy * oy) + min(max(qx, qy), 0.0)
+    elif k == REVOLVED:
+        x, y, z = _local(px, py, pz, par, i)
+        rm, zm = np.sqrt(x * x + y * y), z
+        best, inside = np.inf, False
+        lo, hi = int(par[i, _G0]), int(par[i, _G1])
+        for a in range(lo, hi, 2):
+            b = a + 2 if a + 2 < hi else lo
+            ar, az, br, bz = geo[a], geo[a + 1], geo[b], geo[b + 1]
+            er, ez = br - ar, bz - az
+            if ar != 0.0 or br != 0.0:
+                wr, wz = rm - ar, zm - az
+                t = min(max((wr * er + wz * ez) / (er * er + ez * ez), 0.0), 1.0)
+                dr, dz = wr - t * er, wz - t * ez
+                best = min(best, dr * dr + dz * dz)
+            if ez != 0.0 and ((az <= zm) != (bz <= zm)) and rm < ar + (zm - az) * er / ez:
+                inside = not inside
+        d = -np.sqrt(best) if inside else np.sqrt(best)
+    else:  # HULL: planes (n, offset)
+        d = -np.inf
+        for f in range(int(par[i, _G0]), int(par[i, _G1]), 4):
+            d = max(d, px * geo[f] + py * geo[f + 1] + pz * geo[f + 2] - geo[f + 3])
+    return d - par[i, _PAD] if par[i, _PAD] != 0.0 else d
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _bound(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
+    """Primitive.bound: the bounding-sphere distance, exact within 5 cm of it."""
+    if par[i, _HASBS] == 0.0:
+        return _sd(i, px, py, pz, par, geo)
+    x, y, z = px - par[i, _BSC], py - par[i, _BSC + 1], pz - par[i, _BSC + 2]
+    outer = np.sqrt(x * x + y * y + z * z) - par[i, _BSR] - par[i, _PAD]
+    if outer < 0.05:
+        return _sd(i, px, py, pz, par, geo)
+    return outer
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _grid_bound(g, px, py, pz, gtab, values):  # pragma: no cover (compiled)
+    """DistanceGrid.bound: the nearest node's value minus the distance to it."""
+    step = gtab[g, _GSTEP]
+    flat = int(gtab[g, _GOFF])
+    dd = 0.0
+    for a in range(3):
+        f = ((px if a == 0 else py if a == 1 else pz) - gtab[g, _GLO + a]) / step
+        i = min(max(np.rint(f), 0.0), gtab[g, _GTOP + a])
+        d = (f - i) * step
+        dd += d * d
+        flat += int(i) * int(gtab[g, _GSTR + a])
+    return float(values[flat]) - np.sqrt(dd)
+
+
+@njit(cache=True, nogil=True)
+def bounds(poses, q0, threshold, stop_at_hit, hip_table, hip_lo, hip_step, hip_speed,
+           groups, group_mid, centres, radii, tests, test_prims, values, gtab, grid_prims,
+           par, geo):  # pragma: no cover (compiled)
+    """Lower bounds (N,) of the smallest counted distance, as ``Checker._bounds_numpy``.
+
+    Parameters
+    ----------
+    poses : ndarray, shape (N, 12, 12)
+        Per configuration, slot ``3 link + frame`` (links :data:`LINKS`, frames
+        :data:`FRAMES`): the link's frame in that frame, column j of its rotation at
+        3 j .. 3 j + 2, then the origin.
+    q0 : ndarray, shape (N,)
+        Hip angles, radians (the torso table).
+    threshold : float
+        Bounds are refined below it, metres.
+    stop_at_hit : bool
+        Stop a configuration at its first bound below ``threshold`` (the collision test:
+        its value is then only known to be below ``threshold``).
+    hip_table, hip_lo, hip_step, hip_speed
+        The torso's clearance table over the hip angle.
+    groups, ..., geo
+        The tables of :func:`pack`.
+    """
+    N = poses.shape[0]
+    out = np.empty(N)
+    nhip = hip_table.shape[0]
+    for n in range(N):
+        f = (q0[n] - hip_lo) / hip_step
+        k = int(min(max(np.rint(f), 0.0), nhip - 1.0))
+        best = hip_table[k] - hip_speed * abs(f - k) * hip_step
+        hit = stop_at_hit and best < threshold
+        gi = 0
+        while gi < groups.shape[0] and not hit:
+            link, t0, t1, s0, s1 = groups[gi, 0], groups[gi, 1], groups[gi, 2], groups[gi, 3], groups[gi, 4]
+            mx, my, mz, rad = group_mid[gi, 0], group_mid[gi, 1], group_mid[gi, 2], group_mid[gi, 3]
+            for ti in range(t0, t1):
+                frame, grid, p0, p1 = tests[ti, 0], tests[ti, 1], tests[ti, 2], tests[ti, 3]
+                sl = 3 * link + frame
+                cx = poses[n, sl, 9] + poses[n, sl, 0] * mx + poses[n, sl, 3] * my + poses[n, sl, 6] * mz
+                cy = poses[n, sl, 10] + poses[n, sl, 1] * mx + poses[n, sl, 4] * my + poses[n, sl, 7] * mz
+                cz = poses[n, sl, 11] + poses[n, sl, 2] * mx + poses[n, sl, 5] * my + poses[n, sl, 8] * mz
+                if grid >= 0:
+                    coarse = _grid_bound(grid, cx, cy, cz, gtab, values)
+                else:
+                    coarse = np.inf
+                    for j in range(p0, p1):
+                        coarse = min(coarse, _bound(test_prims[j], cx, cy, cz, par, geo))
+                coarse -= rad
+                if coarse >= threshold:
+                    best = min(best, coarse)
+                    continue
+                d = np.inf
+                for s in range(s0, s1):
+                    a, b, c = centres[s, 0], centres[s, 1], centres[s, 2]
+                    x = poses[n, sl, 0] * a + poses[n, sl, 3] * b + poses[n, sl, 6] * c + poses[n, sl, 9]
+                    y = poses[n, sl, 1] * a + poses[n, sl, 4] * b + poses[n, sl, 7] * c + poses[n, sl, 10]
+                    z = poses[n, sl, 2] * a + poses[n, sl, 5] * b + poses[n, sl, 8] * c + poses[n, sl, 11]
+                    if grid >= 0:
+                        ds = _grid_bound(grid, x, y, z, gtab, values) - radii[s]
+                        if ds < threshold:
+                            e = np.inf
+                            for j in range(int(gtab[grid, _GP0]), int(gtab[grid, _GP1])):
+                                e = min(e, _sd(grid_prims[j], x, y, z, par, geo))
+                            ds = e - radii[s]
+                    else:
+                        e = np.inf
+                        for j in range(p0, p1):
+                            e = min(e, _sd(test_prims[j], x, y, z, par, geo))
+                        ds = e - radii[s]
+                    d = min(d, ds)
+                best = min(best, d)
+                if stop_at_hit and d < threshold:
+                    hit = True
+                    break
+            gi += 1
+        out[n] = best
+    return out
