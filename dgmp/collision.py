@@ -59,6 +59,7 @@ import numpy as np
 from numba import njit
 
 from dgmp import robot
+from dgmp.fastcollide import profile_sd
 from dgmp.scene import CHAIR_HALF_EXTENTS, TASK_TOOL, Scene
 
 __all__ = ["Checker", "Primitive", "DistanceGrid"]
@@ -118,27 +119,12 @@ def _sd_polygon(r, z, poly):
 
 @njit(cache=True, nogil=True)
 def _sd_polygon_flat(r, z, poly):  # pragma: no cover (compiled)
-    """:func:`_sd_polygon` of 1-D arrays r, z (N,): one compiled loop per point over the edges
-    (distance to the nearest edge; inside by the crossing number of a ray toward +r)."""
-    n, k = r.shape[0], poly.shape[0]
+    """:func:`_sd_polygon` of 1-D arrays r, z (N,): :func:`dgmp.fastcollide.profile_sd` per point."""
+    n = r.shape[0]
+    flat = poly.ravel()
     out = np.empty(n)
     for m in range(n):
-        rm, zm = r[m], z[m]
-        best = np.inf
-        inside = False
-        for i in range(k):
-            j = i + 1 if i + 1 < k else 0
-            ar, az, br, bz = poly[i, 0], poly[i, 1], poly[j, 0], poly[j, 1]
-            er, ez = br - ar, bz - az
-            if ar != 0.0 or br != 0.0:
-                wr, wz = rm - ar, zm - az
-                t = min(max((wr * er + wz * ez) / (er * er + ez * ez), 0.0), 1.0)
-                dr, dz = wr - t * er, wz - t * ez
-                best = min(best, dr * dr + dz * dz)
-            if ez != 0.0 and ((az <= zm) != (bz <= zm)) and rm < ar + (zm - az) * er / ez:
-                inside = not inside
-        d = np.sqrt(best)
-        out[m] = -d if inside else d
+        out[m] = profile_sd(r[m], z[m], flat, 0, flat.shape[0])
     return out
 
 

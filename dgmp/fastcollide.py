@@ -130,6 +130,27 @@ def _local(x, y, z, par, i):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True, inline="always")
+def profile_sd(rm, zm, geo, lo, hi):  # pragma: no cover (compiled)
+    """Signed distance of a 2-D point (rm >= 0, zm) to the closed profile polygon of a solid of
+    revolution stored as (r, z) pairs in geo[lo:hi]: distance to the nearest edge, inside by
+    the crossing number of a ray toward +r. Edges on the axis (r = 0 at both ends) count for
+    the inside test only (they are not surfaces of the solid)."""
+    best, inside = np.inf, False
+    for a in range(lo, hi, 2):
+        b = a + 2 if a + 2 < hi else lo
+        ar, az, br, bz = geo[a], geo[a + 1], geo[b], geo[b + 1]
+        er, ez = br - ar, bz - az
+        if ar != 0.0 or br != 0.0:
+            wr, wz = rm - ar, zm - az
+            t = min(max((wr * er + wz * ez) / (er * er + ez * ez), 0.0), 1.0)
+            dr, dz = wr - t * er, wz - t * ez
+            best = min(best, dr * dr + dz * dz)
+        if ez != 0.0 and ((az <= zm) != (bz <= zm)) and rm < ar + (zm - az) * er / ez:
+            inside = not inside
+    return -np.sqrt(best) if inside else np.sqrt(best)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _sd(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
     """Primitive.sd: signed distance of a point to primitive i, pad included."""
     k = int(par[i, _KIND])
@@ -157,21 +178,7 @@ def _sd(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
         d = np.sqrt(ox * ox + oy * oy) + min(max(qx, qy), 0.0)
     elif k == REVOLVED:
         x, y, z = _local(px, py, pz, par, i)
-        rm, zm = np.sqrt(x * x + y * y), z
-        best, inside = np.inf, False
-        lo, hi = int(par[i, _G0]), int(par[i, _G1])
-        for a in range(lo, hi, 2):
-            b = a + 2 if a + 2 < hi else lo
-            ar, az, br, bz = geo[a], geo[a + 1], geo[b], geo[b + 1]
-            er, ez = br - ar, bz - az
-            if ar != 0.0 or br != 0.0:
-                wr, wz = rm - ar, zm - az
-                t = min(max((wr * er + wz * ez) / (er * er + ez * ez), 0.0), 1.0)
-                dr, dz = wr - t * er, wz - t * ez
-                best = min(best, dr * dr + dz * dz)
-            if ez != 0.0 and ((az <= zm) != (bz <= zm)) and rm < ar + (zm - az) * er / ez:
-                inside = not inside
-        d = -np.sqrt(best) if inside else np.sqrt(best)
+        d = profile_sd(np.sqrt(x * x + y * y), z, geo, int(par[i, _G0]), int(par[i, _G1]))
     else:  # HULL: planes (n, offset)
         d = -np.inf
         for f in range(int(par[i, _G0]), int(par[i, _G1]), 4):
