@@ -255,6 +255,8 @@ _WORKER_MODEL = None
 def _init_worker(model) -> None:
     global _WORKER_MODEL
     _WORKER_MODEL = model
+    import numba
+    numba.set_num_threads(1)  # the workers already share the cores (the compiled edge costs)
 
 
 def _worker(case_id, scene, *args):
@@ -263,8 +265,8 @@ def _worker(case_id, scene, *args):
 
 @contextmanager
 def _single_threaded_workers():
-    """Set the BLAS and numba thread variables to 1 while worker processes start (they inherit
-    them): the workers already share the cores."""
+    """Set the BLAS and numba thread variables to 1 while a pool of worker processes runs (its
+    workers, started on demand, inherit them): the workers already share the cores."""
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     os.environ.update({k: "1" for k in _THREAD_VARS})
     try:
@@ -275,6 +277,17 @@ def _single_threaded_workers():
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+@contextmanager
+def _worker_pool(jobs: int, model):
+    """A pool of ``jobs`` worker processes holding ``model``, each with one BLAS and one numba
+    thread. Workers start at the first submissions (and a forkserver keeps the environment it
+    started with), so the thread variables stay set while the pool runs."""
+    with _single_threaded_workers(), ProcessPoolExecutor(
+            max_workers=jobs, mp_context=_context(), initializer=_init_worker,
+            initargs=(model,)) as pool:
+        yield pool
 
 
 def _context():
@@ -377,11 +390,7 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
                 done[cid] = run_case(cid, sc, model, *args)
                 bar.update()
         else:
-            with _single_threaded_workers():
-                pool = ProcessPoolExecutor(max_workers=min(int(jobs), len(cases)),
-                                           mp_context=_context(), initializer=_init_worker,
-                                           initargs=(model,))
-            with pool:
+            with _worker_pool(min(int(jobs), len(cases)), model) as pool:
                 futures = {pool.submit(_worker, cid, sc, *args): cid for cid, sc in cases}
                 for fut in as_completed(futures):
                     cid = futures[fut]

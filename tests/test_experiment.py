@@ -231,6 +231,25 @@ def test_two_jobs_give_the_same_table_as_one(model):
 
 # --- commands --------------------------------------------------------------------------------
 
+def _thread_settings(_):
+    import os
+
+    import numba
+    return os.environ.get("OPENBLAS_NUM_THREADS"), numba.get_num_threads()
+
+
+def test_worker_processes_run_one_blas_and_one_numba_thread():
+    """The pool of experiment.run: every worker, started on demand, has one thread of each (the
+    two workers already share the machine's cores); the parent's environment is restored."""
+    import os
+
+    before = os.environ.get("OPENBLAS_NUM_THREADS")
+    with ex._worker_pool(2, None) as pool:
+        seen = list(pool.map(_thread_settings, range(6)))
+    assert seen == [("1", 1)] * 6
+    assert os.environ.get("OPENBLAS_NUM_THREADS") == before
+
+
 def test_cli_evaluate_prints_json_and_exits_by_verdict(tmp_path):
     """`dgmp evaluate`: a plan through the jar exits 1 with JSON saying so; a bad plan exits 2."""
     from dgmp.scene import write_scene
