@@ -256,10 +256,14 @@ def test_convergence_window_stops_early(problem):
     assert old - c[-1] <= 0.01 * c[-1]
 
 
-def test_seconds_cap_stops_the_planner(problem):
-    """max_seconds ends a run whose sample budget is out of reach, with the best plan so far."""
-    plan = plan_mcrrm(problem, MCRRMOptions(max_samples=10**7, max_seconds=0.5), rng=0)
-    assert plan.samples < 10**7 and plan.seconds >= 0.5
+def test_seconds_cap_stops_the_planner(problem, plan_2k):
+    """max_seconds ends a run whose sample budget is out of reach, with the best plan so far.
+
+    The cap is 0.5 s or four times the first solution's time in the 2,000-sample run, whichever
+    is longer: on a loaded machine a fixed 0.5 s may end before any solution."""
+    cap = max(0.5, 4.0 * plan_2k.history[0][2])
+    plan = plan_mcrrm(problem, MCRRMOptions(max_samples=10**7, max_seconds=cap), rng=0)
+    assert plan.samples < 10**7 and plan.seconds >= cap
     assert plan.status == "solved" and plan.history[-1][0] == plan.samples
 
 
