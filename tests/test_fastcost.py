@@ -36,16 +36,20 @@ def edge_reference(H, X1, X2, t1, t2, add):
     return np.add.reduceat(H(P, tt) + add, offsets)
 
 
+def random_edges(T, rng, E, max_span, step_sd):
+    """E edges of 0 to max_span slots between joint-limit configurations and nearby ones."""
+    t1 = rng.integers(0, T - max_span - 1, E)
+    t2 = t1 + rng.integers(0, max_span + 1, E)
+    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
+    X2 = np.clip(X1 + rng.normal(0, step_sd, (E, 6)), robot.LOWER, robot.UPPER)
+    return X1, X2, t1, t2
+
+
 def test_edge_sums_equal_the_cost_summed_over_the_interpolated_terms(sugar_metric):
     """Forward edges of 1 to 300 slots and level edges (one term at x2), with a floor added."""
     H = sugar_metric
-    rng = np.random.default_rng(1)
-    E = 400
-    t1 = rng.integers(0, H.T - 301, E)
-    t2 = t1 + rng.integers(0, 301, E)
+    X1, X2, t1, t2 = random_edges(H.T, np.random.default_rng(1), 400, 300, 0.3)
     t2[:50] = t1[:50]                                                    # level edges
-    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
-    X2 = np.clip(X1 + rng.normal(0, 0.3, (E, 6)), robot.LOWER, robot.UPPER)
     got = H.edge_sums(X1, X2, t1, t2, add=0.5)
     ref = edge_reference(H, X1, X2, t1, t2, 0.5)
     np.testing.assert_allclose(got, ref, rtol=1e-12)
@@ -58,12 +62,7 @@ def test_planner_edge_costs_are_the_same_with_and_without_the_compiled_sums(suga
     """mcrrm.edge_cost takes FlooredCost.edge_sums; a cost without it gives the same values."""
     H = sugar_metric
     floored = planning.FlooredCost(H, 1e-3)
-    rng = np.random.default_rng(2)
-    E = 200
-    t1 = rng.integers(0, H.T - 60, E)
-    t2 = t1 + rng.integers(0, 60, E)
-    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
-    X2 = np.clip(X1 + rng.normal(0, 0.2, (E, 6)), robot.LOWER, robot.UPPER)
+    X1, X2, t1, t2 = random_edges(H.T, np.random.default_rng(2), 200, 59, 0.2)
     T = H.T
     guide = H.model.joint_mean
     cov = np.broadcast_to(0.01 * np.eye(6), (T, 6, 6))
@@ -116,12 +115,7 @@ def test_edge_sums_do_not_depend_on_the_thread_count(sugar_metric):
     """Blocks of edges on numba's threads: bitwise the same sums with one thread."""
     import numba
     H = sugar_metric
-    rng = np.random.default_rng(5)
-    E = 5000
-    t1 = rng.integers(0, H.T - 40, E)
-    t2 = t1 + rng.integers(0, 40, E)
-    X1 = rng.uniform(robot.LOWER, robot.UPPER, (E, 6))
-    X2 = np.clip(X1 + rng.normal(0, 0.2, (E, 6)), robot.LOWER, robot.UPPER)
+    X1, X2, t1, t2 = random_edges(H.T, np.random.default_rng(5), 5000, 39, 0.2)
     many = H.edge_sums(X1, X2, t1, t2)
     before = numba.get_num_threads()
     numba.set_num_threads(1)
