@@ -58,7 +58,7 @@ import functools
 import numpy as np
 from numba import njit
 
-from dgmp import robot
+from dgmp import fastcollide, robot
 from dgmp.fastcollide import profile_sd
 from dgmp.scene import CHAIR_HALF_EXTENTS, TASK_TOOL, Scene
 
@@ -530,7 +530,6 @@ class Checker:
 
         The compiled loop of :func:`dgmp.fastcollide.bounds` over :meth:`_bounds_numpy`'s
         steps (the same formulas; the link frames from :meth:`_poses`)."""
-        from dgmp import fastcollide
         Q = robot.as_batch(Q)
         packed = self.__dict__.get("_packed")
         if packed is None:
