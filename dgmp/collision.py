@@ -529,20 +529,18 @@ class Checker:
         """Lower bounds (N,) of the smallest counted distance; refined below ``threshold``.
 
         The compiled loop of :func:`dgmp.fastcollide.bounds` over :meth:`_bounds_numpy`'s
-        steps (the same formulas; the link frames from :meth:`_poses`)."""
+        steps (the same formulas; the link frames of :func:`dgmp.fastcollide.link_frames`, as
+        :meth:`_poses` computes them)."""
         Q = robot.as_batch(Q)
         packed = self.__dict__.get("_packed")
         if packed is None:
-            packed = self._packed = fastcollide.pack(self)
-        poses = np.zeros((len(Q), 12, 12))
-        for (link, frame), (C, p) in self._poses(Q).items():
-            slot = 3 * fastcollide.LINKS.index(link) + fastcollide.FRAMES.index(frame)
-            poses[:, slot, :9] = C.transpose(2, 0, 1).reshape(len(Q), 9)
-            poses[:, slot, 9:] = p.T
+            packed = self._packed = (fastcollide.frame_tables(self.tool.mount),
+                                     fastcollide.pack(self))
+        poses = fastcollide.link_frames(np.cos(Q), np.sin(Q), *packed[0])
         return fastcollide.bounds(poses, np.ascontiguousarray(Q[:, 0], dtype=float),
                                   float(threshold), bool(stop_at_hit), self._hip_table,
                                   float(self._hip_grid[0]), float(self._hip_step),
-                                  float(self._hip_speed), *packed)
+                                  float(self._hip_speed), *packed[1])
 
     def _bounds_numpy(self, Q, threshold: float, stop_at_hit: bool) -> np.ndarray:
         """:meth:`_bounds` in NumPy steps over the groups (the reference of the compiled loop)."""

@@ -5,7 +5,7 @@ its sphere groups and their tests (about 25 group tests, each a dozen array oper
 call of a hundred configurations costs about 2 ms whatever its size. Here the same bounds are
 computed by one compiled loop per configuration, from flat tables built once per checker
 (:func:`pack`): the primitives, the distance grids and the groups with their tests. The link
-frames stay NumPy (``Checker._poses``, vectorised over the batch).
+frames are compiled too (:func:`link_frames`, the operations of ``Checker._poses``).
 
 The formulas are those of :mod:`dgmp.collision` (``Primitive.sd`` and ``bound``,
 ``DistanceGrid.bound`` and ``exact``, ``_Test.coarse`` and ``fine``, the hip table);
@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from dgmp import robot
 
 HALFSPACE, SPHERE, CAPSULE, BOX, CYLINDER, REVOLVED, HULL = range(7)
 KINDS = {"halfspace": HALFSPACE, "sphere": SPHERE, "capsule": CAPSULE, "box": BOX,
@@ -211,6 +213,89 @@ def _grid_bound(g, px, py, pz, gtab, values):  # pragma: no cover (compiled)
         dd += d * d
         flat += int(i) * int(gtab[g, _GSTR + a])
     return float(values[flat]) - np.sqrt(dd)
+
+
+def frame_tables(mount: np.ndarray) -> tuple:
+    """The arguments of :func:`link_frames` after the sines and cosines, for a tool mount
+    rotation (3, 3)."""
+    parent, origin, joint, plane = robot.frame_chain()
+    links = np.array([robot.LINK_NAMES.index(n) for n in LINKS], dtype=np.int64)
+    frames = np.array([-1] + [robot.LINK_NAMES.index(n) for n in FRAMES[1:]], dtype=np.int64)
+    return parent, origin, joint, plane, np.ascontiguousarray(mount, dtype=float), links, frames
+
+
+@njit(cache=True, nogil=True)
+def link_frames(cos, sin, parent, origin, joint, plane, mount, links, frames):  # pragma: no cover (compiled)
+    """The link frames :func:`bounds` reads, as ``Checker._poses`` computes them.
+
+    Parameters
+    ----------
+    cos, sin : ndarray, shape (N, 6)
+        Of the joint angles (NumPy's, so that the frames equal ``Checker._poses``'s bitwise).
+    parent, origin, joint, plane, mount, links, frames
+        :func:`frame_tables`.
+
+    Returns
+    -------
+    ndarray, shape (N, 12, 12)
+        Slot ``3 link + frame`` (:data:`LINKS`, :data:`FRAMES`): the link's frame in that frame,
+        column j of its rotation at 3 j .. 3 j + 2, then the origin; the slots of ``RBicep``
+        for links other than the tool are zero. Same operations in the same order as
+        :func:`dgmp.robot.chain_columns` and ``Checker._poses``.
+    """
+    N, L = cos.shape[0], parent.shape[0]
+    out = np.zeros((N, 12, 12))
+    W = np.empty((L, 12))                     # world frames: columns (9), origin (3)
+    for n in range(N):
+        for l in range(L):
+            pa = parent[l]
+            if pa < 0:
+                for m in range(12):
+                    W[l, m] = 0.0
+                W[l, 0] = W[l, 4] = W[l, 8] = 1.0
+            else:
+                for m in range(12):
+                    W[l, m] = W[pa, m]
+            if origin[l, 0] != 0.0 or origin[l, 1] != 0.0 or origin[l, 2] != 0.0:
+                for a in range(3):
+                    acc = 0.0
+                    for j in range(3):
+                        if origin[l, j] != 0.0:
+                            acc = acc + W[l, 3 * j + a] * origin[l, j]
+                    W[l, 9 + a] = W[l, 9 + a] + acc
+            jt = joint[l]
+            if jt >= 0:
+                i, k = plane[l, 0], plane[l, 1]
+                c, s = cos[n, jt], sin[n, jt]
+                for a in range(3):
+                    ci, ck = W[l, 3 * i + a], W[l, 3 * k + a]
+                    W[l, 3 * i + a] = ci * c + ck * s
+                    W[l, 3 * k + a] = ck * c - ci * s
+        t = L - 1                             # the tool: its mount rotation
+        for a in range(3):
+            c0, c1, c2 = W[t, a], W[t, 3 + a], W[t, 6 + a]
+            for j in range(3):
+                W[t, 3 * j + a] = c0 * mount[0, j] + c1 * mount[1, j] + c2 * mount[2, j]
+        for li in range(links.shape[0]):
+            lk = links[li]
+            for fi in range(frames.shape[0]):
+                if fi == 2 and li != links.shape[0] - 1:
+                    continue                  # the RBicep frame only for the tool
+                sl = 3 * li + fi
+                f = frames[fi]
+                if f < 0:
+                    for m in range(12):
+                        out[n, sl, m] = W[lk, m]
+                    continue
+                for j in range(3):            # Crel[j][i] = C_f[i] . C[j]
+                    for i in range(3):
+                        out[n, sl, 3 * j + i] = (W[f, 3 * i] * W[lk, 3 * j] + W[f, 3 * i + 1] * W[lk, 3 * j + 1]
+                                                 + W[f, 3 * i + 2] * W[lk, 3 * j + 2])
+                for i in range(3):
+                    out[n, sl, 9 + i] = (W[f, 3 * i] * (W[lk, 9] - W[f, 9])
+                                         + W[f, 3 * i + 1] * (W[lk, 10] - W[f, 10])
+                                         + W[f, 3 * i + 2] * (W[lk, 11] - W[f, 11]))
+    return out
 
 
 @njit(cache=True, nogil=True)

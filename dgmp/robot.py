@@ -662,6 +662,7 @@ def fk(Q, tool="spoon") -> Kinematics:
     return Kinematics(frames, points)
 
 
+@functools.lru_cache(maxsize=None)
 def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The walk from the hand frame to the base, as arrays (:func:`tool_points`, and the compiled
     cost of :mod:`dgmp.fastcost`).
@@ -693,6 +694,35 @@ def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
            np.array(origin, dtype=float))
     for a in out:
         a.setflags(write=False)                           # cached: shared by every caller
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def frame_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The chain of :func:`chain_columns` as arrays (the compiled link frames of
+    :mod:`dgmp.fastcollide`), one row per link of :data:`LINK_NAMES`.
+
+    Returns
+    -------
+    parent : ndarray of int64, shape (L,)
+        Index of the parent link, -1 for the base.
+    origin : ndarray, shape (L, 3)
+        The link origin in its parent frame, metres.
+    joint : ndarray of int64, shape (L,)
+        Joint index (into :data:`JOINT_NAMES`), -1 for a fixed link.
+    plane : ndarray of int64, shape (L, 2)
+        The two frame columns (i, k) the joint's rotation mixes:
+        ``C_i, C_k <- c C_i + s C_k, c C_k - s C_i``.
+
+    Computed once; the arrays are read-only.
+    """
+    out = (np.array([c[1] for c in _CHAIN], dtype=np.int64),
+           np.array([c[2] for c in _CHAIN], dtype=float),
+           np.array([-1 if c[3] is None else c[3] for c in _CHAIN], dtype=np.int64),
+           np.array([_PLANE[_AXIS_INDEX[c[3]]] if c[3] is not None else (0, 0) for c in _CHAIN],
+                    dtype=np.int64))
+    for a in out:
+        a.setflags(write=False)
     return out
 
 

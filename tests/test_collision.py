@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from dgmp import robot, tasks
+from dgmp import fastcollide, robot, tasks
 from dgmp.collision import Checker, DistanceGrid, Primitive, _sd_polygon
 from dgmp.scene import BOWL, Obstacle, Pose
 from dgmp.sim import World
@@ -244,6 +244,24 @@ def test_revolved_signed_distance_matches_the_vectorised_reference():
         assert got.shape == r.shape
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
         assert (got < 0).any() and (got > 0).any()
+
+
+def test_compiled_link_frames_equal_the_numpy_frames():
+    """dgmp.fastcollide.link_frames gives Checker._poses's link frames bitwise, for both tools'
+    mounts, in the slots the compiled loop reads."""
+    rng = np.random.default_rng(16)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(500, 6))
+    for sc, tool in SCENES.values():
+        checker = Checker(sc, tool)
+        got = fastcollide.link_frames(np.cos(Q), np.sin(Q), *fastcollide.frame_tables(checker.tool.mount))
+        seen = np.zeros(12, dtype=bool)
+        for (link, frame), (C, p) in checker._poses(Q).items():
+            slot = 3 * fastcollide.LINKS.index(link) + fastcollide.FRAMES.index(frame)
+            np.testing.assert_array_equal(got[:, slot, :9], C.transpose(2, 0, 1).reshape(len(Q), 9))
+            np.testing.assert_array_equal(got[:, slot, 9:], p.T)
+            seen[slot] = True
+        assert not got[:, ~seen].any()       # the unused slots stay zero
+        assert seen.sum() == 9              # 4 links in the world and torso frames, the tool in RBicep
 
 
 def test_compiled_bounds_equal_the_numpy_steps(tmp_path):
