@@ -127,9 +127,9 @@ Choices the paper leaves open (and what this module does)
   every run) and a plan's cost must equal its trajectory cost to 1e-12. The CSR matrix for
   Dijkstra is assembled at each scheduled run from a row order kept between runs (new edges
   are sorted and merged in); edges found in collision stay in it with cost ``inf``.
-* **Nearest-neighbour structure**: a Bentley–Saxe forest of ``scipy.spatial.cKDTree`` (trees of
-  doubling size, rebuilt by merging) plus a brute-force buffer of the latest nodes, one for the
-  global graph and one per component.
+* **Nearest-neighbour structure**: a Bentley–Saxe forest of k-d trees (doubling sizes, rebuilt
+  by merging) plus a brute-force buffer of the latest nodes, one for the global graph and one
+  per component, queried by compiled code (:mod:`dgmp.fastknn`: all trees with one heap).
 
 References
 ----------
@@ -149,6 +149,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
+
+from dgmp import fastknn
 
 CostFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CollisionFn = Callable[[np.ndarray], np.ndarray]
@@ -672,9 +674,10 @@ class GrowingArray:
 class NeighbourIndex:
     """Nearest and k-nearest-within-radius queries over a growing point set.
 
-    A Bentley–Saxe forest of ``cKDTree`` of doubling sizes (a new tree is merged with its
+    A Bentley–Saxe forest of k-d trees of doubling sizes (a new tree is merged with its
     predecessors while they are no larger) plus a brute-force buffer of at most ``leaf`` of the
-    latest points. Insertion costs O(log² n) amortised, a query O(log n) tree queries.
+    latest points, queried by the compiled walk of :mod:`dgmp.fastknn` (all trees with one
+    heap of the k best). Insertion costs O(log² n) amortised.
 
     Parameters
     ----------
@@ -687,7 +690,13 @@ class NeighbourIndex:
     def __init__(self, dim: int, leaf: int = 128):
         self.dim = dim
         self.leaf = leaf
-        self.trees: list[tuple[cKDTree, np.ndarray, np.ndarray]] = []
+        self.pts = np.empty((2 * leaf, dim))
+        self.ids = np.empty(2 * leaf, dtype=np.int64)
+        self.nodes = np.empty((fastknn.node_capacity(2 * leaf), 3), dtype=np.int64)
+        self.box = np.empty((len(self.nodes), 2, dim))
+        # per tree: first point, end point, root node, end node; largest (oldest) first
+        self.trees: list[tuple[int, int, int, int]] = []
+        self.roots = np.zeros(0, dtype=np.int64)
         self.buf_x = np.empty((leaf, dim))
         self.buf_id = np.empty(leaf, dtype=np.int64)
         self.nbuf = 0
@@ -707,15 +716,24 @@ class NeighbourIndex:
         self.n += len(X)
 
     def _flush(self) -> None:
-        X = self.buf_x[:self.nbuf].copy()
-        ids = self.buf_id[:self.nbuf].copy()
+        """Merge the buffer with the newest trees no larger than the result into one tree."""
+        p_end = self.trees[-1][1] if self.trees else 0
+        n_end = self.trees[-1][3] if self.trees else 0
+        p0, n0, size = p_end, n_end, self.nbuf
+        while self.trees and self.trees[-1][1] - self.trees[-1][0] <= size:
+            tp0, tp1, tn0, _ = self.trees.pop()
+            size += tp1 - tp0
+            p0, n0 = tp0, tn0
+        self.pts, self.ids = _fit(self.pts, p_end + self.nbuf), _fit(self.ids, p_end + self.nbuf)
+        self.pts[p_end:p_end + self.nbuf] = self.buf_x[:self.nbuf]
+        self.ids[p_end:p_end + self.nbuf] = self.buf_id[:self.nbuf]
         self.nbuf = 0
-        while self.trees and self.trees[-1][0].n <= len(ids):
-            _, tid, tx = self.trees.pop()
-            X = np.vstack([tx, X])
-            ids = np.concatenate([tid[:-1], ids])
-        # labels with a trailing -1: cKDTree reports a missing neighbour as index tree.n
-        self.trees.append((cKDTree(X), np.append(ids, -1), X))
+        need = n0 + fastknn.node_capacity(size)
+        self.nodes, self.box = _fit(self.nodes, need), _fit(self.box, need)
+        n1 = fastknn.build(self.pts, self.ids, p0, p0 + size, self.nodes, self.box, n0,
+                           fastknn.LEAF)
+        self.trees.append((p0, p0 + size, n0, int(n1)))
+        self.roots = np.array([t[2] for t in self.trees], dtype=np.int64)
 
     def query(self, Q: np.ndarray, k: int, radius: float = np.inf):
         """The at most k nearest points within ``radius`` of each query point.
@@ -724,49 +742,42 @@ class NeighbourIndex:
         ----------
         Q : ndarray, shape (M, D)
         k : int
+            At least 1.
         radius : float
 
         Returns
         -------
-        dist : ndarray, shape (M, k'), k' <= k
-            Distances, ``inf`` where fewer than k points qualify; rows are not sorted.
+        dist : ndarray, shape (M, k'), k' = min(k, number of points)
+            Distances, ascending, ``inf`` where fewer than k' points qualify.
         ids : ndarray, shape (M, k'), int
-            Their labels, -1 where missing.
+            Their labels, -1 where missing; equal distances in increasing label order.
         """
-        M = len(Q)
-        ds, js = [], []
-        for tree, tid, _ in self.trees:
-            kk = min(k, tree.n)
-            d, i = tree.query(Q, k=kk, distance_upper_bound=radius)
-            d = np.asarray(d).reshape(M, kk)
-            i = np.asarray(i).reshape(M, kk)
-            ds.append(d)
-            js.append(tid[i])  # index tree.n (missing) -> -1
-        if self.nbuf:
-            diff = Q[:, None, :] - self.buf_x[None, :self.nbuf, :]
-            d = np.sqrt(np.einsum("mpd,mpd->mp", diff, diff))
-            d[d > radius] = np.inf
-            ds.append(d)
-            js.append(np.broadcast_to(self.buf_id[:self.nbuf], d.shape))
-        if not ds:
-            return np.full((M, 0), np.inf), np.full((M, 0), -1, dtype=np.int64)
-        d = np.hstack(ds)
-        j = np.hstack(js)
-        if d.shape[1] > k:
-            sel = np.argpartition(d, k - 1, axis=1)[:, :k]
-            d = np.take_along_axis(d, sel, axis=1)
-            j = np.take_along_axis(j, sel, axis=1)
-        j = np.where(np.isfinite(d), j, -1)
-        return d, j
+        if k < 1:
+            raise ValueError(f"k: must be >= 1, got {k}")
+        Q = np.ascontiguousarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.dim:
+            raise ValueError(f"Q: expected shape (M, {self.dim}), got {Q.shape}")
+        kk = min(int(k), self.n)
+        if kk == 0:
+            return np.full((len(Q), 0), np.inf), np.full((len(Q), 0), -1, dtype=np.int64)
+        return fastknn.query(Q, kk, float(radius), self.pts, self.ids, self.nodes, self.box,
+                             self.roots, self.buf_x, self.buf_id, self.nbuf)
 
     def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance (M,) and label (M,) of the nearest point to each of Q (M, D)."""
         d, j = self.query(Q, 1)
         if d.shape[1] == 0:
             return np.full(len(Q), np.inf), np.full(len(Q), -1, dtype=np.int64)
-        best = np.argmin(d, axis=1)
-        rows = np.arange(len(Q))
-        return d[rows, best], j[rows, best]
+        return d[:, 0], j[:, 0]
+
+
+def _fit(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` if it holds n rows, else a copy with room for at least 1.5 n rows."""
+    if len(a) >= n:
+        return a
+    out = np.empty((max(n, int(1.5 * len(a)) + 1), *a.shape[1:]), dtype=a.dtype)
+    out[:len(a)] = a
+    return out
 
 
 class SampleStream:

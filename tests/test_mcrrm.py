@@ -154,6 +154,36 @@ def test_neighbour_index_matches_brute_force():
     assert np.array_equal(jn, np.argmin(D, axis=1))
 
 
+def test_neighbour_index_rows_are_the_k_smallest_distance_label_pairs_sorted():
+    """With duplicate points (exact ties) in 6-D, over trees, merges and the buffer, each row is
+    the k smallest (squared distance, label) pairs within r, ascending; fewer points than k give
+    k' = n columns; an empty index gives none; k < 1 is refused."""
+    rng = np.random.default_rng(7)
+    X = np.round(rng.normal(size=(2500, 6)), 1)
+    X[1500:] = X[rng.integers(0, 1500, 1000)]                  # duplicates
+    ids = rng.permutation(10_000)[:2500]
+    index = NeighbourIndex(6, leaf=64)
+    assert index.query(X[:3], 5)[1].shape == (3, 0)
+    for lo in range(0, 2500, 333):
+        index.add(X[lo:lo + 333], ids[lo:lo + 333])
+    assert len(index.trees) > 1 and index.nbuf > 0
+    Q = np.vstack([X[:20], rng.normal(size=(20, 6))])
+    for k, r in ((1, np.inf), (12, 1.2), (40, np.inf)):
+        d, j = index.query(Q, k, r)
+        for i, q in enumerate(Q):
+            d2 = sum((q[c] - X[:, c]) ** 2 for c in range(6))    # the kernel's order of sums
+            order = np.lexsort((ids, d2))
+            order = order[np.sqrt(d2[order]) <= r][:k]
+            assert np.array_equal(j[i, :len(order)], ids[order])
+            assert np.all(j[i, len(order):] == -1) and np.all(np.isinf(d[i, len(order):]))
+            np.testing.assert_allclose(d[i, :len(order)], np.sqrt(d2[order]), rtol=0, atol=1e-12)
+    small = NeighbourIndex(6)
+    small.add(X[:3], ids[:3])
+    assert small.query(Q, 10)[1].shape == (len(Q), 3)
+    with pytest.raises(ValueError, match="k"):
+        index.query(Q, 0)
+
+
 # --- planning ------------------------------------------------------------------------------
 
 def test_no_obstacle_returns_the_guiding_path_at_once():
