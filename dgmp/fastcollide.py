@@ -15,7 +15,7 @@ The formulas are those of :mod:`dgmp.collision` (``Primitive.sd`` and ``bound``,
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from dgmp import robot
 
@@ -298,7 +298,7 @@ def link_frames(cos, sin, parent, origin, joint, plane, mount, links, frames):  
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def bounds(poses, q0, threshold, stop_at_hit, hip_table, hip_lo, hip_step, hip_speed,
            groups, group_mid, centres, radii, tests, test_prims, values, gtab, grid_prims,
            par, geo):  # pragma: no cover (compiled)
@@ -325,7 +325,7 @@ def bounds(poses, q0, threshold, stop_at_hit, hip_table, hip_lo, hip_step, hip_s
     N = poses.shape[0]
     out = np.empty(N)
     nhip = hip_table.shape[0]
-    for n in range(N):
+    for n in prange(N):                       # configurations on numba's threads
         f = (q0[n] - hip_lo) / hip_step
         k = int(min(max(np.rint(f), 0.0), nhip - 1.0))
         best = hip_table[k] - hip_speed * abs(f - k) * hip_step
