@@ -150,7 +150,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from dgmp import fastknn
+from dgmp import fastknn, fastpath
 
 CostFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CollisionFn = Callable[[np.ndarray], np.ndarray]
@@ -866,7 +866,8 @@ class LazyStats:
     segments_blocked : int
         Checked connection segments found in collision.
     dijkstra_runs : int
-        Dijkstra calls, the repeated calls of lazy validation included.
+        Shortest-path searches (a Dijkstra, or the repair of the last one's distances), the
+        repeated searches of lazy validation included.
     edges_pruned : int
         Directed edges not added because their cost bound reached the best cost so far.
     """
@@ -934,6 +935,17 @@ class Roadmap:
         self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
         self._indptr = np.zeros(1, dtype=np.int32)
         self._graph_m = 0
+        # shortest paths kept between searches (dgmp.fastpath): adjacency lists of the first
+        # _linked_m edges, distances and tree edges from _sp_start over the first _sp_m edges
+        self._out_head = np.zeros(0, dtype=np.int64)
+        self._in_head = np.zeros(0, dtype=np.int64)
+        self._out_nxt = np.zeros(0, dtype=np.int64)
+        self._in_nxt = np.zeros(0, dtype=np.int64)
+        self._dist = np.zeros(0)
+        self._pred = np.zeros(0, dtype=np.int64)
+        self._linked_m = 0
+        self._sp_start = -1
+        self._sp_m = 0
         # time rule "parent" (module docstring): connection edges whose slots lie more than
         # span_limit apart in arc length along the guide (span_arclength, (T,)) are not added
         self.span_limit = None
@@ -1203,8 +1215,77 @@ class Roadmap:
         self.stats.segments_blocked += int(np.count_nonzero(~free))
         return free
 
+    def _sync_paths(self, start: int) -> None:
+        """Bring the kept distances from ``start`` up to the current nodes and edges."""
+        n, m = self.n, self.m
+        k = len(self._dist)
+        if k < n:                             # new nodes: unreached, empty lists
+            grow = max(n, int(1.5 * k) + 1)
+            self._dist = np.concatenate([self._dist, np.full(grow - k, np.inf)])
+            self._pred = np.concatenate([self._pred, np.full(grow - k, -1, dtype=np.int64)])
+            self._out_head = np.concatenate([self._out_head, np.full(grow - k, -1, dtype=np.int64)])
+            self._in_head = np.concatenate([self._in_head, np.full(grow - k, -1, dtype=np.int64)])
+        self._out_nxt, self._in_nxt = _fit(self._out_nxt, m), _fit(self._in_nxt, m)
+        src, dst = self._src.view(), self._dst.view()
+        fastpath.link(self._out_head, self._out_nxt, src, self._linked_m, m)
+        fastpath.link(self._in_head, self._in_nxt, dst, self._linked_m, m)
+        self._linked_m = m
+        if start != self._sp_start:          # another start: from scratch
+            self._dist[:] = np.inf
+            self._pred[:] = -1
+            self._dist[start] = 0.0
+            self._sp_start, self._sp_m = start, 0
+        fastpath.insert(self._sp_m, m, src, dst, self._w.view(), self._state.view(),
+                        self._out_head, self._out_nxt, self._dist[:n], self._pred[:n])
+        self._sp_m = m
+
     def shortest_path(self, start: int, goal: int, limit: float = np.inf):
-        """Dijkstra from ``start`` to ``goal`` over the directed graph, with lazy validation.
+        """Shortest path from ``start`` to ``goal`` over the directed graph, with lazy validation.
+
+        The distances of the last call are repaired for the edges added since and for those
+        found blocked (:mod:`dgmp.fastpath`), the result of a Dijkstra over the roadmap
+        (:meth:`shortest_path_dijkstra`, the reference).
+
+        Parameters
+        ----------
+        start, goal : int
+            Node ids.
+        limit : float
+            Paths costing more than this are not returned (the best cost so far).
+
+        Returns
+        -------
+        cost : float
+            ``inf`` when the goal is unreachable within ``limit``.
+        path : ndarray, shape (p,), int
+            Node ids from start to goal, every edge collision-free (empty when unreachable).
+        """
+        self._sync_paths(start)
+        src, dst = self._src.view(), self._dst.view()
+        while True:
+            self.stats.dijkstra_runs += 1
+            cost = float(self._dist[goal])
+            if not (np.isfinite(cost) and cost <= limit):
+                return np.inf, np.zeros(0, dtype=np.int64)
+            e = fastpath.tree_edges(self._pred, src, start, goal)
+            path = np.concatenate([[start], dst[e]]).astype(np.int64)
+            status = self._state.data[e] & _STATUS
+            pending = status == PENDING
+            if not pending.any():
+                return cost, path
+            free = self._validate(e[pending])
+            if free.all():
+                return cost, path
+            bad = e[pending][~free]
+            state = self._state.data
+            twins = [bad[(state[bad] & _TWIN_NEXT) != 0] + 1, bad[(state[bad] & _TWIN_PREV) != 0] - 1]
+            fastpath.block(np.concatenate([bad, *twins]), src, dst, self._w.view(),
+                           self._state.view(), self._out_head, self._out_nxt, self._in_head,
+                           self._in_nxt, self._dist[:self.n], self._pred[:self.n])
+
+    def shortest_path_dijkstra(self, start: int, goal: int, limit: float = np.inf):
+        """:meth:`shortest_path` by a Dijkstra over the whole roadmap at every search (scipy's; the
+        reference of the tests).
 
         Parameters
         ----------

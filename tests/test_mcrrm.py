@@ -462,6 +462,81 @@ def test_lazy_validation_deletes_an_edge_through_the_obstacle():
     assert np.all(status[(src == 0) & (dst == 2)] == FREE)
 
 
+def test_kept_shortest_paths_equal_dijkstra_as_edges_are_added_and_blocked():
+    """dgmp.fastpath's repaired distances equal a fresh Dijkstra (scipy) over the usable edges
+    after every batch of new edges and every batch of blocked ones (subtrees near the start
+    included), and each node's tree edge is usable and gives its distance exactly."""
+    from scipy.sparse.csgraph import dijkstra
+    from dgmp import fastpath
+    rng = np.random.default_rng(8)
+    n = 400
+    src, dst = np.zeros(0, np.int32), np.zeros(0, np.int32)
+    w, state = np.zeros(0), np.zeros(0, np.uint8)
+    out_head, in_head = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+    out_nxt, in_nxt = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    dist, pred = np.full(n, np.inf), np.full(n, -1, np.int64)
+    dist[0] = 0.0
+    recomputed = []
+    for step in range(30):
+        m0 = len(w)
+        k = int(rng.integers(50, 400))
+        a, b = rng.integers(0, n, k).astype(np.int32), rng.integers(0, n, k).astype(np.int32)
+        src, dst = np.concatenate([src, a]), np.concatenate([dst, b])
+        w = np.concatenate([w, np.round(rng.uniform(0.1, 2.0, k), 1)])   # ties on purpose
+        state = np.concatenate([state, np.zeros(k, np.uint8)])
+        out_nxt, in_nxt = np.concatenate([out_nxt, np.zeros(k, np.int64)]), np.concatenate([in_nxt, np.zeros(k, np.int64)])
+        fastpath.link(out_head, out_nxt, src, m0, len(w))
+        fastpath.link(in_head, in_nxt, dst, m0, len(w))
+        fastpath.insert(m0, len(w), src, dst, w, state, out_head, out_nxt, dist, pred)
+        for batch in range(2):
+            tree = pred[pred >= 0]
+            pick = tree[rng.permutation(len(tree))[:int(rng.integers(1, 6))]]
+            state[pick] = fastpath.BLOCKED
+            recomputed.append(fastpath.block(pick, src, dst, w, state, out_head, out_nxt,
+                                             in_head, in_nxt, dist, pred))
+            use = state != fastpath.BLOCKED
+            ref = dijkstra(_min_graph(src[use], dst[use], w[use], n), directed=True, indices=0)
+            np.testing.assert_allclose(dist, ref, rtol=1e-12, atol=0)
+            has = np.flatnonzero(pred >= 0)
+            assert np.all(state[pred[has]] != fastpath.BLOCKED) and np.all(dst[pred[has]] == has)
+            assert np.array_equal(dist[has], dist[src[pred[has]]] + w[pred[has]])
+            reached = np.flatnonzero(np.isfinite(dist) & (np.arange(n) != 0))
+            assert np.array_equal(reached, has)
+            for goal in reached[-3:]:
+                e = fastpath.tree_edges(pred, src, 0, int(goal))
+                assert src[e[0]] == 0 and dst[e[-1]] == goal and np.all(dst[e[:-1]] == src[e[1:]])
+                total = 0.0
+                for c in w[e]:
+                    total += c
+                assert total == dist[goal]
+    assert max(recomputed) > n // 4           # some blocked edge cut off a large subtree
+
+
+def _min_graph(src, dst, w, n):
+    """CSR graph keeping the cheapest of parallel edges (csr_matrix would sum them)."""
+    from scipy.sparse import csr_matrix
+    order = np.lexsort((w, dst, src))
+    src, dst, w = src[order], dst[order], w[order]
+    first = np.ones(len(src), dtype=bool)
+    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+    return csr_matrix((w[first], (src[first], dst[first])), shape=(n, n))
+
+
+@pytest.mark.parametrize("lazy", [True, False])
+def test_kept_shortest_paths_give_the_dijkstra_history(problem, lazy, monkeypatch):
+    """The planner's anytime history is the same with the repaired distances as with a
+    Dijkstra over the whole roadmap at every search (lazy and eager validation)."""
+    from dgmp.mcrrm import Roadmap
+    o = MCRRMOptions(max_samples=3000, lazy=lazy, converge_window=None)
+    kept = plan_mcrrm(problem, o, rng=3)
+    monkeypatch.setattr(Roadmap, "shortest_path", Roadmap.shortest_path_dijkstra)
+    ref = plan_mcrrm(problem, o, rng=3)
+    assert len(kept.history) == len(ref.history) > 3
+    for (s1, c1, _), (s2, c2, _) in zip(kept.history, ref.history):
+        assert s1 == s2 and c1 == pytest.approx(c2, rel=1e-12)
+    assert kept.cost == pytest.approx(ref.cost, rel=1e-12)
+
+
 def test_planar_problem_pickles(problem):
     """The planar problem pickles (no lambdas) and plans identically after a round trip."""
     import pickle
