@@ -117,29 +117,32 @@ def _box_d2(q, box, nd):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _sift_down(hd, hi, size, d2, lab):  # pragma: no cover (compiled)
+    """Put (d2, lab) at the root of the max-heap hd, hi of ``size`` entries and sift it down
+    (pairs ordered by distance, then label)."""
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and (hd[c + 1] > hd[c] or (hd[c + 1] == hd[c] and hi[c + 1] > hi[c])):
+            c += 1
+        if hd[c] > d2 or (hd[c] == d2 and hi[c] > lab):
+            hd[i], hi[i] = hd[c], hi[c]
+            i = c
+        else:
+            break
+    hd[i], hi[i] = d2, lab
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _push(hd, hi, cnt, k, d2, lab):  # pragma: no cover (compiled)
     """Offer (d2, lab) to the max-heap hd, hi of cnt <= k entries; return the new count."""
-    if cnt < k:
-        i = cnt
-        cnt += 1
-    elif d2 < hd[0] or (d2 == hd[0] and lab < hi[0]):
-        # replace the root, sift it down
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= cnt:
-                break
-            if c + 1 < cnt and (hd[c + 1] > hd[c] or (hd[c + 1] == hd[c] and hi[c + 1] > hi[c])):
-                c += 1
-            if hd[c] > d2 or (hd[c] == d2 and hi[c] > lab):
-                hd[i], hi[i] = hd[c], hi[c]
-                i = c
-            else:
-                break
-        hd[i], hi[i] = d2, lab
+    if cnt == k:
+        if d2 < hd[0] or (d2 == hd[0] and lab < hi[0]):
+            _sift_down(hd, hi, cnt, d2, lab)  # it replaces the largest
         return cnt
-    else:
-        return cnt
+    i = cnt
     while i > 0:                              # sift the new entry up
         p = (i - 1) // 2
         if hd[p] < d2 or (hd[p] == d2 and hi[p] < lab):
@@ -148,6 +151,19 @@ def _push(hd, hi, cnt, k, d2, lab):  # pragma: no cover (compiled)
         else:
             break
     hd[i], hi[i] = d2, lab
+    return cnt + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _scan(q, X, labels, i0, i1, hd, hi, cnt, k, r2):  # pragma: no cover (compiled)
+    """Offer the points X[i0:i1] within squared radius r2 to the heap; return its count."""
+    for i in range(i0, i1):
+        d2 = 0.0
+        for d in range(q.shape[0]):
+            w = q[d] - X[i, d]
+            d2 += w * w
+        if d2 <= (r2 if cnt < k else hd[0]):
+            cnt = _push(hd, hi, cnt, k, d2, labels[i])
     return cnt
 
 
@@ -190,7 +206,6 @@ def query(Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_id, nbuf):  # pr
 def _query_block(m0, m1, Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_id, nbuf,
                  dist, lab):  # pragma: no cover (compiled)
     """:func:`query` for queries m0 .. m1 - 1, into dist and lab."""
-    D = Q.shape[1]
     hd = np.empty(k)
     hi = np.empty(k, dtype=np.int64)
     stack = np.empty(256, dtype=np.int64)
@@ -209,40 +224,14 @@ def _query_block(m0, m1, Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_i
                     continue
                 c = nodes[nd, 2]
                 if c < 0:
-                    for i in range(nodes[nd, 0], nodes[nd, 1]):
-                        d2 = 0.0
-                        for d in range(D):
-                            w = q[d] - pts[i, d]
-                            d2 += w * w
-                        if d2 <= (r2 if cnt < k else hd[0]):
-                            cnt = _push(hd, hi, cnt, k, d2, ids[i])
+                    cnt = _scan(q, pts, ids, nodes[nd, 0], nodes[nd, 1], hd, hi, cnt, k, r2)
                     continue
                 if _box_d2(q, box, c) <= _box_d2(q, box, c + 1):  # the nearer child first
                     stack[sp], stack[sp + 1] = c + 1, c
                 else:
                     stack[sp], stack[sp + 1] = c, c + 1
                 sp += 2
-        for i in range(nbuf):
-            d2 = 0.0
-            for d in range(D):
-                w = q[d] - buf_x[i, d]
-                d2 += w * w
-            if d2 <= (r2 if cnt < k else hd[0]):
-                cnt = _push(hd, hi, cnt, k, d2, buf_id[i])
+        cnt = _scan(q, buf_x, buf_id, 0, nbuf, hd, hi, cnt, k, r2)
         for j in range(cnt - 1, -1, -1):      # pop the heap: largest last
             dist[m, j], lab[m, j] = np.sqrt(hd[0]), hi[0]
-            last_d, last_i = hd[j], hi[j]
-            # remove the root: move the last entry to the top and sift it down over j entries
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= j:
-                    break
-                if c + 1 < j and (hd[c + 1] > hd[c] or (hd[c + 1] == hd[c] and hi[c + 1] > hi[c])):
-                    c += 1
-                if hd[c] > last_d or (hd[c] == last_d and hi[c] > last_i):
-                    hd[i], hi[i] = hd[c], hi[c]
-                    i = c
-                else:
-                    break
-            hd[i], hi[i] = last_d, last_i
+            _sift_down(hd, hi, j, hd[j], hi[j])  # the last entry replaces the root

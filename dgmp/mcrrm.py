@@ -1284,23 +1284,8 @@ class Roadmap:
                            self._in_nxt, self._dist[:self.n], self._pred[:self.n])
 
     def shortest_path_dijkstra(self, start: int, goal: int, limit: float = np.inf):
-        """:meth:`shortest_path` by a Dijkstra over the whole roadmap at every search (scipy's; the
-        reference of the tests).
-
-        Parameters
-        ----------
-        start, goal : int
-            Node ids.
-        limit : float
-            Paths costing more than this are not searched for (the best cost so far).
-
-        Returns
-        -------
-        cost : float
-            ``inf`` when the goal is unreachable within ``limit``.
-        path : ndarray, shape (p,), int
-            Node ids from start to goal, every edge collision-free (empty when unreachable).
-        """
+        """:meth:`shortest_path` (same arguments and result) by a Dijkstra over the whole
+        roadmap at every search (scipy's; the reference of the tests)."""
         G, order = self._graph()
         while True:
             dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True,
