@@ -94,9 +94,10 @@ def landmark_quadratic(Rcat: np.ndarray, Ro: np.ndarray, mean_l: np.ndarray,
 
 @njit(cache=True, nogil=True, inline="always")
 def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
-       r, v, dk):  # pragma: no cover (compiled)
-    """H(q, tm) of one configuration q (D,) whose cosines and sines are c, s (D,); r (D,),
-    v (3,), dk (3P,) are scratch."""
+       r, dk):  # pragma: no cover (compiled)
+    """H(q, tm) of one configuration q (D,) whose cosines and sines are c, s (D,); r (D,) and
+    dk (3P,) are scratch. The tool points are walked in scalars (an array would be stored at
+    every step)."""
     D = q.shape[0]
     P = hand_points.shape[0]
     n = 3 * P
@@ -112,19 +113,24 @@ def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g,
     if A.shape[1] > 0:
         S = joint.shape[0]
         for p in range(P):                    # K(θ): the chain walked back from the hand
-            v[0], v[1], v[2] = hand_points[p, 0], hand_points[p, 1], hand_points[p, 2]
+            x, y, z = hand_points[p, 0], hand_points[p, 1], hand_points[p, 2]
             for st in range(S):
                 j = joint[st]
-                if j >= 0:
-                    a, b = plane[st, 0], plane[st, 1]
-                    va, vb = v[a], v[b]
-                    v[a] = c[j] * va - s[j] * vb
-                    v[b] = s[j] * va + c[j] * vb
-                v[0] += origin[st, 0]
-                v[1] += origin[st, 1]
-                v[2] += origin[st, 2]
-            for a in range(3):
-                dk[3 * p + a] = v[a] - K_hat[tm, 3 * p + a]
+                if j >= 0:                    # v_a, v_b <- c v_a - s v_b, s v_a + c v_b
+                    cj, sj = c[j], s[j]
+                    a = plane[st, 0]
+                    if a == 1:
+                        y, z = cj * y - sj * z, sj * y + cj * z
+                    elif a == 2:
+                        z, x = cj * z - sj * x, sj * z + cj * x
+                    else:
+                        x, y = cj * x - sj * y, sj * x + cj * y
+                x += origin[st, 0]
+                y += origin[st, 1]
+                z += origin[st, 2]
+            dk[3 * p] = x - K_hat[tm, 3 * p]
+            dk[3 * p + 1] = y - K_hat[tm, 3 * p + 1]
+            dk[3 * p + 2] = z - K_hat[tm, 3 * p + 2]
         hl = 0.0                              # c + 2 gᵀΔ + ΔᵀAΔ (landmark_quadratic)
         for i in range(n):
             acc = 0.5 * A[tm, i, i] * dk[i] + 2.0 * g[tm, i]
@@ -164,14 +170,14 @@ def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l
     """
     n, D = Q.shape
     out = np.empty(n)
-    r, c, s, v = np.empty(D), np.empty(D), np.empty(D), np.empty(3)
+    r, c, s = np.empty(D), np.empty(D), np.empty(D)
     dk = np.empty(A.shape[1])
     for m in range(n):
         for i in range(D):
             c[i] = np.cos(Q[m, i])
             s[i] = np.sin(Q[m, i])
         out[m] = _h(Q[m], t[m], c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
-                    g, c_l, r, v, dk)
+                    g, c_l, r, dk)
     return out
 
 
@@ -181,7 +187,7 @@ def _edge_block(lo, hi, X1, X2, t1, t2, add, hand_points, joint, plane, origin, 
     """out[e] for the edges lo <= e < hi (see :func:`edge_sums`)."""
     D = X1.shape[1]
     q = np.empty(D)
-    r, c, s, v = np.empty(D), np.empty(D), np.empty(D), np.empty(3)
+    r, c, s = np.empty(D), np.empty(D), np.empty(D)
     cd, sd = np.empty(D), np.empty(D)
     dk = np.empty(A.shape[1])
     for e in range(lo, hi):
@@ -207,7 +213,7 @@ def _edge_block(lo, hi, X1, X2, t1, t2, add, hand_points, joint, plane, origin, 
                     s[i] = s[i] * cd[i] + c[i] * sd[i]
                     c[i] = ci
             acc += _h(q, t1[e] + (j if dt > 0 else 0), c, s, hand_points, joint, plane, origin,
-                      mean_j, W_j, A, K_hat, g, c_l, r, v, dk) + add
+                      mean_j, W_j, A, K_hat, g, c_l, r, dk) + add
         out[e] = acc
 
 
