@@ -208,28 +208,29 @@ def _query_block(m0, m1, Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_i
     """:func:`query` for queries m0 .. m1 - 1, into dist and lab."""
     hd = np.empty(k)
     hi = np.empty(k, dtype=np.int64)
-    stack = np.empty(256, dtype=np.int64)
+    stack = np.empty(256, dtype=np.int64)     # nodes to visit, with their box distances
+    sd2 = np.empty(256)
     r2 = radius * radius
     for m in range(m0, m1):
         q = Q[m]
         cnt = 0
         for t in range(roots.shape[0]):
-            stack[0] = roots[t]
+            stack[0], sd2[0] = roots[t], _box_d2(q, box, roots[t])
             sp = 1
             while sp > 0:
                 sp -= 1
                 nd = stack[sp]
-                bound = r2 if cnt < k else hd[0]
-                if _box_d2(q, box, nd) > bound:
+                if sd2[sp] > (r2 if cnt < k else hd[0]):
                     continue
                 c = nodes[nd, 2]
                 if c < 0:
                     cnt = _scan(q, pts, ids, nodes[nd, 0], nodes[nd, 1], hd, hi, cnt, k, r2)
                     continue
-                if _box_d2(q, box, c) <= _box_d2(q, box, c + 1):  # the nearer child first
-                    stack[sp], stack[sp + 1] = c + 1, c
+                da, db = _box_d2(q, box, c), _box_d2(q, box, c + 1)
+                if da <= db:                  # the nearer child first
+                    stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c + 1, db, c, da
                 else:
-                    stack[sp], stack[sp + 1] = c, c + 1
+                    stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c, da, c + 1, db
                 sp += 2
         cnt = _scan(q, buf_x, buf_id, 0, nbuf, hd, hi, cnt, k, r2)
         for j in range(cnt - 1, -1, -1):      # pop the heap: largest last
