@@ -122,11 +122,13 @@ Choices the paper leaves open (and what this module does)
   ``edge_free(A, B)[i]`` is True when the closed segment from A[i] to B[i] (endpoints
   included) is free. The planner calls nothing but the problem's callables.
 * **Storage**: nodes and edges live in flat growing numpy arrays (edge endpoints ``int32``,
-  costs ``float64``, one state byte; no Python object per edge). Costs stay ``float64``:
-  scipy's Dijkstra works in float64 anyway (a float32 store would be copied to float64 at
-  every run) and a plan's cost must equal its trajectory cost to 1e-12. The CSR matrix for
-  Dijkstra is assembled at each scheduled run from a row order kept between runs (new edges
-  are sorted and merged in); edges found in collision stay in it with cost ``inf``.
+  costs ``float64``, one state byte; no Python object per edge). Costs stay ``float64``: a
+  plan's cost must equal its trajectory cost to 1e-12.
+* **Shortest paths**: the distances from the start are kept between searches and repaired
+  (:mod:`dgmp.fastpath`): the edges added since the last search lower them, an edge found in
+  collision resets the subtree that hung from it. The result is a Dijkstra's over the current
+  roadmap (:meth:`Roadmap.shortest_path_dijkstra`, scipy's, is the tests' reference) at a
+  fraction of the cost: lazy validation searches about five times per scheduled run.
 * **Nearest-neighbour structure**: a Bentley–Saxe forest of k-d trees (doubling sizes, rebuilt
   by merging) plus a brute-force buffer of the latest nodes, one for the global graph and one
   per component, queried by compiled code (:mod:`dgmp.fastknn`: all trees with one heap).
