@@ -251,3 +251,50 @@ def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_
         _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, t1, t2, add, hand_points,
                     joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, out)
     return out
+
+
+@njit(cache=True, nogil=True)
+def joint_bound_sums(X1, X2, t1, t2, tau, S0, S1, S2, B0, B1, C0, floor):  # pragma: no cover (compiled)
+    """:meth:`dgmp.planning.JointTermBound.edge_sum` per edge, from its prefix sums.
+
+    Parameters
+    ----------
+    X1, X2 : ndarray, shape (E, 6)
+    t1, t2 : ndarray of int64, shape (E,)
+        Slots, t2 > t1.
+    tau : ndarray, shape (T,)
+        The centred slots.
+    S0, S1, S2 : ndarray, shape (T + 1, 6, 6)
+        Prefix sums of W_t, τ W_t, τ² W_t.
+    B0, B1 : ndarray, shape (T + 1, 6)
+        Prefix sums of W_t θ̂_t, τ W_t θ̂_t.
+    C0 : ndarray, shape (T + 1,)
+        Prefix sums of θ̂_tᵀ W_t θ̂_t.
+    floor : float
+
+    Returns
+    -------
+    ndarray, shape (E,)
+    """
+    E, D = X1.shape
+    out = np.empty(E)
+    for e in range(E):
+        lo, hi = t1[e] + 1, t2[e] + 1
+        dt = float(t2[e] - t1[e])
+        c = tau[t1[e]]
+        val = C0[hi] - C0[lo]
+        for i in range(D):
+            x, d = X1[e, i], X2[e, i] - X1[e, i]
+            b0 = B0[hi, i] - B0[lo, i]
+            g1 = (B1[hi, i] - B1[lo, i] - c * b0) / dt
+            val += -2.0 * x * b0 - 2.0 * d * g1
+            for j in range(D):
+                s0 = S0[hi, i, j] - S0[lo, i, j]
+                s1 = S1[hi, i, j] - S1[lo, i, j]
+                s2 = S2[hi, i, j] - S2[lo, i, j]
+                f1 = (s1 - c * s0) / dt
+                f2 = (s2 - 2.0 * c * s1 + c * c * s0) / (dt * dt)
+                xj, dj = X1[e, j], X2[e, j] - X1[e, j]
+                val += x * s0 * xj + 2.0 * d * f1 * xj + d * f2 * dj
+        out[e] = (val if val > 0.0 else 0.0) + floor * dt
+    return out

@@ -201,7 +201,8 @@ class JointTermBound:
         edge spanning hundreds of slots costs one 6 × 6 product instead of hundreds. Rounding
         of the differences of prefix sums leaves a relative error below 1e-8 on edges of more
         than 16 slots (4e-7 on single-slot edges; tests/test_planning.py), which
-        ``mcrrm.Roadmap.prune`` allows for.
+        ``mcrrm.Roadmap.prune`` allows for. Compiled (:func:`dgmp.fastcost.joint_bound_sums`);
+        :meth:`edge_sum_numpy` is the same in NumPy steps.
 
         Parameters
         ----------
@@ -214,6 +215,15 @@ class JointTermBound:
         -------
         ndarray, shape (M,)
         """
+        from dgmp import fastcost
+        return fastcost.joint_bound_sums(
+            np.ascontiguousarray(X1, dtype=float), np.ascontiguousarray(X2, dtype=float),
+            np.asarray(t1).astype(np.int64), np.asarray(t2).astype(np.int64), self._tau,
+            *self._sums, self.floor)
+
+    def edge_sum_numpy(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray
+                       ) -> np.ndarray:
+        """:meth:`edge_sum` in NumPy steps (the reference of the compiled loop)."""
         t1 = np.asarray(t1, dtype=np.int64)
         t2 = np.asarray(t2, dtype=np.int64)
         lo, hi = t1 + 1, t2 + 1

@@ -456,6 +456,8 @@ def test_joint_term_bound_edge_sum_is_the_sum_over_the_edge_terms(jar_problem):
     assert long.sum() > 1000
     np.testing.assert_allclose(closed[long], pointwise[long], rtol=1e-8)
     np.testing.assert_allclose(closed, pointwise, rtol=1e-6)
+    numpy_steps = jar_problem.cost_bound.edge_sum_numpy(X1, X2, t1, t2)
+    np.testing.assert_allclose(closed, numpy_steps, rtol=1e-10)   # compiled = NumPy steps
 
 
 def test_closed_form_pruning_prunes_what_the_pointwise_bound_prunes(jar_problem, jar_plan):
