@@ -236,3 +236,64 @@ def _query_block(m0, m1, Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_i
         for j in range(cnt - 1, -1, -1):      # pop the heap: largest last
             dist[m, j], lab[m, j] = np.sqrt(hd[0]), hi[0]
             _sift_down(hd, hi, j, hd[j], hi[j])  # the last entry replaces the root
+
+
+@njit(cache=True, nogil=True)
+def connection_pairs(d_old, j_old, Xn, ids, parents, r, k):  # pragma: no cover (compiled)
+    """The RRG connections of a batch of new nodes (:meth:`dgmp.mcrrm.Roadmap.connect`).
+
+    New node i is joined to its at most k[i] nearest candidates within r[i]: the indexed
+    nodes of row i of a :func:`query` result and the earlier new nodes ids[:i], except its
+    parent; candidates at equal distance in that order (indexed first, then new ones).
+
+    Parameters
+    ----------
+    d_old, j_old : ndarray, shape (M, K)
+        :func:`query`'s distances and labels for the new nodes.
+    Xn : ndarray, shape (M, D)
+        The new nodes.
+    ids : ndarray of int64, shape (M,)
+        Their labels.
+    parents : ndarray of int64, shape (M,)
+        Each node's parent (joined separately), -1 for none.
+    r : ndarray, shape (M,); k : ndarray of int64, shape (M,)
+        Radius and most neighbours per node.
+
+    Returns
+    -------
+    a, b : ndarray of int64, shape (P,)
+        The pairs (new node, neighbour), by node, nearest first.
+    """
+    M, K = d_old.shape
+    D = Xn.shape[1]
+    kmax = 0
+    for i in range(M):
+        kmax = max(kmax, k[i])
+    a = np.empty(M * kmax, dtype=np.int64)
+    b = np.empty(M * kmax, dtype=np.int64)
+    cd = np.empty(K + M)
+    cj = np.empty(K + M, dtype=np.int64)
+    n = 0
+    for i in range(M):
+        nc = 0
+        for c in range(K):
+            jj = j_old[i, c]
+            if jj >= 0 and jj != parents[i] and d_old[i, c] <= r[i]:
+                cd[nc], cj[nc] = d_old[i, c], jj
+                nc += 1
+        for c in range(i):
+            if ids[c] == parents[i]:
+                continue
+            acc = 0.0
+            for dd in range(D):
+                w = Xn[i, dd] - Xn[c, dd]
+                acc += w * w
+            dist = np.sqrt(acc)
+            if dist <= r[i]:
+                cd[nc], cj[nc] = dist, ids[c]
+                nc += 1
+        order = np.argsort(cd[:nc], kind="mergesort")
+        for c in range(min(nc, k[i])):
+            a[n], b[n] = ids[i], cj[order[c]]
+            n += 1
+    return a[:n], b[:n]

@@ -1129,21 +1129,10 @@ class Roadmap:
         Xn = X[ids]
         r, k = self.connection_rule(ids + 1)  # the rule for the node count when each is added
         d_old, j_old = self.index.query(Xn, int(k.max()), float(r.max()))
-        diff = Xn[:, None, :] - Xn[None, :, :]
-        d_new = np.sqrt(np.einsum("ijd,ijd->ij", diff, diff))
-        d_new[np.triu_indices(M)] = np.inf  # row i sees only earlier new nodes j < i
-        d = np.hstack([d_old, d_new])
-        j = np.hstack([j_old, np.broadcast_to(ids, (M, M))])
-        if parents is not None:
-            d[j == parents[:, None]] = np.inf  # the parent edge is added separately
-        d[d > r[:, None]] = np.inf
-        order = np.argsort(d, axis=1, kind="stable")[:, :int(k.max())]
-        d = np.take_along_axis(d, order, axis=1)
-        j = np.take_along_axis(j, order, axis=1)
-        d[np.arange(d.shape[1])[None, :] >= k[:, None]] = np.inf  # at most k_n per node
-        ok = np.isfinite(d)
-        a = np.broadcast_to(ids[:, None], d.shape)[ok]
-        b = j[ok]
+        a, b = fastknn.connection_pairs(  # at most k_n within r_n, earlier new nodes included
+            d_old, j_old, np.ascontiguousarray(Xn), ids.astype(np.int64),
+            np.full(M, -1, dtype=np.int64) if parents is None else parents.astype(np.int64),
+            r.astype(float), k.astype(np.int64))
         if self.span_limit is not None:  # no connection jumps between passes of a loop
             s, t = self.span_arclength, self.times
             near = np.abs(s[t[a]] - s[t[b]]) <= self.span_limit
