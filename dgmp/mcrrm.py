@@ -985,9 +985,11 @@ class Roadmap:
 
     @property
     def nbytes(self) -> int:
-        """Bytes allocated by the node and edge arrays (not the neighbour index)."""
+        """Bytes allocated by the node and edge arrays and the kept shortest paths (not the
+        neighbour index)."""
         return sum(a.nbytes for a in (self._X, self._t, self._label, self._src, self._dst,
-                                      self._w, self._state))
+                                      self._w, self._state, self._out_head, self._in_head,
+                                      self._out_nxt, self._in_nxt, self._dist, self._pred))
 
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Directed edges not known to collide, and which of them are pending.
