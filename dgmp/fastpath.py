@@ -24,8 +24,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+STATUS_MASK = 3
+"""The bits of an edge's state byte that hold its status (:mod:`dgmp.mcrrm`'s codes)."""
 BLOCKED = 2
-"""The state value (``state & 3``) of an edge that is not usable (:mod:`dgmp.mcrrm`)."""
+"""The status (``state & STATUS_MASK``) of an edge that is not usable."""
 
 
 @njit(cache=True, nogil=True)
@@ -80,7 +82,7 @@ def _spread(hk, hv, size, out_head, out_nxt, dst, w, state, dist, pred):  # prag
             continue                          # a stale entry
         e = out_head[u]
         while e >= 0:
-            if (state[e] & 3) != BLOCKED:
+            if (state[e] & STATUS_MASK) != BLOCKED:
                 v = dst[e]
                 nd = d + w[e]
                 if nd < dist[v]:
@@ -101,7 +103,7 @@ def insert(e0, e1, src, dst, w, state, out_head, out_nxt, dist, pred):  # pragma
     w : ndarray, shape (m,)
         Edge costs, >= 0.
     state : ndarray of uint8, shape (m,)
-        ``state & 3 == BLOCKED``: the edge is not usable.
+        ``state & STATUS_MASK == BLOCKED``: the edge is not usable.
     out_head : ndarray of int64, shape (n,); out_nxt : ndarray of int64, shape (m,)
         The out-lists (:func:`link` by source).
     dist : ndarray, shape (n,)
@@ -113,7 +115,7 @@ def insert(e0, e1, src, dst, w, state, out_head, out_nxt, dist, pred):  # pragma
     hv = np.empty(hk.shape[0], dtype=np.int64)
     size = 0
     for e in range(e0, e1):
-        if (state[e] & 3) == BLOCKED:
+        if (state[e] & STATUS_MASK) == BLOCKED:
             continue
         u, v = src[e], dst[e]
         nd = dist[u] + w[e]
@@ -167,7 +169,7 @@ def block(edges, src, dst, w, state, out_head, out_nxt, in_head, in_nxt, dist, p
         f = in_head[x]
         while f >= 0:
             u = src[f]
-            if not lost[u] and (state[f] & 3) != BLOCKED:
+            if not lost[u] and (state[f] & STATUS_MASK) != BLOCKED:
                 nd = dist[u] + w[f]
                 if nd < dist[x]:
                     dist[x] = nd

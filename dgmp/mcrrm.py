@@ -847,9 +847,9 @@ class RoadmapSnapshot:
 PRUNE_RTOL = 1e-6
 """Relative margin by which a closed-form edge bound must exceed the best cost to prune the edge."""
 
-PENDING, FREE, BLOCKED = 0, 1, 2
+PENDING, FREE, BLOCKED = 0, 1, fastpath.BLOCKED
 """Edge status codes of :class:`Roadmap` (the low two bits of its state byte)."""
-_STATUS = 3
+_STATUS = fastpath.STATUS_MASK
 _TWIN_NEXT, _TWIN_PREV = 4, 8  # a level pair's two directions are stored at e, e + 1
 
 
@@ -1192,21 +1192,24 @@ class Roadmap:
         first = np.unique(edge[hit], return_index=True)[1]      # the first match in each row
         return entry[hit[first]]
 
-    def _validate(self, e: np.ndarray) -> np.ndarray:
-        """Collision-check pending edges e (one call), record the result; return free (k,)."""
+    def _validate(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Collision-check pending edges e (one call), record the result; return free (k,)
+        and the edges now blocked, the other directions of level pairs included."""
         X = self.nodes
         src, dst = self._src.view(), self._dst.view()
         free = checked_edge_free(self.problem, X[src[e]], X[dst[e]])
         state = self._state.data
         new = np.where(free, FREE, BLOCKED).astype(np.uint8)
         state[e] = (state[e] & ~np.uint8(_STATUS)) | new
+        blocked = [e[~free]]
         for flag, step in ((_TWIN_NEXT, 1), (_TWIN_PREV, -1)):  # the other direction too
             has = (state[e] & flag) != 0
             twin = e[has] + step
             state[twin] = (state[twin] & ~np.uint8(_STATUS)) | new[has]
+            blocked.append(twin[~free[has]])
         self.stats.segments_checked += len(e)
         self.stats.segments_blocked += int(np.count_nonzero(~free))
-        return free
+        return free, np.concatenate(blocked)
 
     def _sync_paths(self, start: int) -> None:
         """Bring the kept distances from ``start`` up to the current nodes and edges."""
@@ -1266,13 +1269,10 @@ class Roadmap:
             pending = status == PENDING
             if not pending.any():
                 return cost, path
-            free = self._validate(e[pending])
+            free, blocked = self._validate(e[pending])
             if free.all():
                 return cost, path
-            bad = e[pending][~free]
-            state = self._state.data
-            twins = [bad[(state[bad] & _TWIN_NEXT) != 0] + 1, bad[(state[bad] & _TWIN_PREV) != 0] - 1]
-            fastpath.block(np.concatenate([bad, *twins]), src, dst, self._w.view(),
+            fastpath.block(blocked, src, dst, self._w.view(),
                            self._state.view(), self._out_head, self._out_nxt, self._in_head,
                            self._in_nxt, self._dist[:self.n], self._pred[:self.n])
 
@@ -1295,7 +1295,7 @@ class Roadmap:
             status = self._state.data[e] & _STATUS
             pending = status == PENDING
             if pending.any():
-                status[pending] = np.where(self._validate(e[pending]), FREE, BLOCKED)
+                status[pending] = np.where(self._validate(e[pending])[0], FREE, BLOCKED)
             blocked = status == BLOCKED  # just found, or the twin of an edge found earlier
             if not blocked.any():
                 return float(dist[goal]), path
