@@ -654,11 +654,7 @@ class GrowingArray:
         """Append rows; return their indices (k,) int64."""
         values = np.asarray(values, dtype=self.data.dtype)
         k = len(values)
-        if self.n + k > len(self.data):
-            cap = max(int(self.growth * len(self.data)) + 1, self.n + k)
-            new = np.empty((cap, *self.data.shape[1:]), dtype=self.data.dtype)
-            new[:self.n] = self.data[:self.n]
-            self.data = new
+        self.data = _fit(self.data, self.n + k, self.n, self.growth)
         self.data[self.n:self.n + k] = values
         self.n += k
         return np.arange(self.n - k, self.n)
@@ -773,12 +769,14 @@ class NeighbourIndex:
         return d[:, 0], j[:, 0]
 
 
-def _fit(a: np.ndarray, n: int) -> np.ndarray:
-    """``a`` if it holds n rows, else a copy with room for at least 1.5 n rows."""
+def _fit(a: np.ndarray, n: int, used: int | None = None, growth: float = 1.5) -> np.ndarray:
+    """``a`` if it holds n rows, else a larger copy of its first ``used`` rows (default all):
+    ``max(n, growth len(a) + 1)`` rows, the rest uninitialised."""
     if len(a) >= n:
         return a
-    out = np.empty((max(n, int(1.5 * len(a)) + 1), *a.shape[1:]), dtype=a.dtype)
-    out[:len(a)] = a
+    used = len(a) if used is None else used
+    out = np.empty((max(n, int(growth * len(a)) + 1), *a.shape[1:]), dtype=a.dtype)
+    out[:used] = a[:used]
     return out
 
 
@@ -1216,11 +1214,11 @@ class Roadmap:
         n, m = self.n, self.m
         k = len(self._dist)
         if k < n:                             # new nodes: unreached, empty lists
-            grow = max(n, int(1.5 * k) + 1)
-            self._dist = np.concatenate([self._dist, np.full(grow - k, np.inf)])
-            self._pred = np.concatenate([self._pred, np.full(grow - k, -1, dtype=np.int64)])
-            self._out_head = np.concatenate([self._out_head, np.full(grow - k, -1, dtype=np.int64)])
-            self._in_head = np.concatenate([self._in_head, np.full(grow - k, -1, dtype=np.int64)])
+            self._dist, self._pred = _fit(self._dist, n), _fit(self._pred, n)
+            self._out_head, self._in_head = _fit(self._out_head, n), _fit(self._in_head, n)
+            self._dist[k:] = np.inf
+            for a in (self._pred, self._out_head, self._in_head):
+                a[k:] = -1
         self._out_nxt, self._in_nxt = _fit(self._out_nxt, m), _fit(self._in_nxt, m)
         src, dst = self._src.view(), self._dst.view()
         fastpath.link(self._out_head, self._out_nxt, src, self._linked_m, m)
