@@ -682,16 +682,12 @@ def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Computed once; the arrays are read-only.
     """
-    joint, plane, origin = [], [], []
-    link = LINK_NAMES.index("r_gripper")
+    parent, origin, joint, plane = frame_chain()
+    walk, link = [], LINK_NAMES.index("r_gripper")
     while link >= 0:
-        _, parent, org, j, _ = _CHAIN[link]
-        joint.append(-1 if j is None else j)
-        plane.append(_PLANE[_AXIS_INDEX[j]] if j is not None else (0, 0))
-        origin.append(org)
-        link = parent
-    out = (np.array(joint, dtype=np.int64), np.array(plane, dtype=np.int64),
-           np.array(origin, dtype=float))
+        walk.append(link)
+        link = parent[link]
+    out = (joint[walk], plane[walk], origin[walk])
     for a in out:
         a.setflags(write=False)                           # cached: shared by every caller
     return out
