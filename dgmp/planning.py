@@ -89,7 +89,7 @@ from time import perf_counter
 
 import numpy as np
 
-from dgmp import features, robot, tasks
+from dgmp import fastcost, features, robot, tasks
 from dgmp.baselines import PRMOptions, RRTOptions, plan_mean, plan_prm, plan_rrt
 from dgmp.collision import Checker
 from dgmp.guide import guiding_path
@@ -215,7 +215,6 @@ class JointTermBound:
         -------
         ndarray, shape (M,)
         """
-        from dgmp import fastcost
         return fastcost.joint_bound_sums(
             np.ascontiguousarray(X1, dtype=float), np.ascontiguousarray(X2, dtype=float),
             np.asarray(t1).astype(np.int64), np.asarray(t2).astype(np.int64), self._tau,
