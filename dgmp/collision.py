@@ -326,6 +326,67 @@ def _torso_grid(step: float) -> DistanceGrid:
     return grid
 
 
+def _tool_cache(fn):
+    """``functools.lru_cache`` for a function of a tool and hashable arguments, keyed by the
+    tool's name for the tools of :data:`dgmp.robot.TOOLS`; any other Tool is computed afresh."""
+    cached = functools.lru_cache(maxsize=8)(lambda name, *args: fn(robot.TOOLS[name], *args))
+
+    @functools.wraps(fn)
+    def wrapper(tool, *args):
+        if robot.TOOLS.get(tool.name) is tool:
+            return cached(tool.name, *args)
+        return fn(tool, *args)
+    return wrapper
+
+
+@_tool_cache
+def _hip_spheres(tool: robot.Tool, overshoot: float, hip_samples: int) -> tuple:
+    """Cached spheres of the torso, head and left arm (those the tool's arm is checked
+    against) at ``hip_samples`` hip angles over the joint's range.
+
+    Returns
+    -------
+    hip : ndarray, shape (H,)
+        The hip angles, radians.
+    centres : ndarray, shape (H, S, 3)
+        Sphere centres in the world frame at each, metres.
+    radii : ndarray, shape (S,)
+    speed : float
+        The fastest any centre moves with the hip, metres per radian.
+    """
+    spheres = robot.collision_spheres(tool, overshoot)
+    links = [l for l in ("torso", "head", "LArm") if l in robot.env_links(tool)["other"]]
+    tc = np.vstack([spheres[l][0] for l in links])
+    tr = np.concatenate([spheres[l][1] for l in links])
+    hip = np.linspace(robot.LOWER[0], robot.UPPER[0], hip_samples)
+    Qh = np.zeros((hip_samples, 6))
+    Qh[:, 0] = hip
+    Ct, pt = robot.chain_columns(Qh, np.eye(3))[robot.LINK_NAMES.index("torso")]
+    centres = np.ascontiguousarray(np.einsum("jin,sj->nsi", Ct, tc) + pt.T[:, None, :])
+    rel = tc + [0.0, 0.0, robot.HIP_TO_TORSO]          # sphere centres relative to the hip
+    speed = float(np.max(np.hypot(rel[:, 0], rel[:, 2])))
+    for a in (hip, centres, tr):
+        a.setflags(write=False)
+    return hip, centres, tr, speed
+
+
+@_tool_cache
+def _static_hip_table(tool: robot.Tool, overshoot: float, hip_samples: int, table,
+                      chair: tuple | None) -> np.ndarray:
+    """Cached clearance (H,) of the spheres of :func:`_hip_spheres` from the floor, the table
+    (when the tool's arm is checked against it) and the chair, metres."""
+    prims = [Primitive("halfspace", "world", "floor", z=0.0)]
+    if "torso" in robot.env_links(tool)["table"]:
+        prims += _table_primitives(table)
+    if chair is not None:
+        prims.append(_chair_primitive(np.asarray(chair[:3]), np.asarray(chair[3:])))
+    _, centres, radii, _ = _hip_spheres(tool, overshoot, hip_samples)
+    out = fastcollide.sphere_clearance(centres, radii, *fastcollide.pack_prims(prims),
+                                       np.full(hip_samples, np.inf))
+    out.setflags(write=False)
+    return out
+
+
 def _table_primitives(table) -> list:
     return [Primitive("box", "world", "table", center=c, half=h, rot=np.eye(3))
             for c, h in table.boxes()]
@@ -339,6 +400,26 @@ def _chair_primitive(position: np.ndarray, quaternion: np.ndarray) -> Primitive:
     half = np.array([CHAIR_HALF_EXTENTS[0], CHAIR_HALF_EXTENTS[1], height / 2])
     return Primitive("box", "world", "chair", center=position + R @ [0.0, 0.0, -height / 2],
                      half=half, rot=R)
+
+
+@_tool_cache
+def _arm_geometry(tool: robot.Tool, overshoot: float) -> dict:
+    """Cached robot geometry of a checker: ``spheres`` (:func:`dgmp.robot.collision_spheres`),
+    the head and left-arm primitives in the torso frame (``bicep_body``), the upper arm's in its
+    own frame (``bicep_prim``), and ``chunks``: per arm link, its spheres split into groups of
+    small bounding spheres, (centres (S, 3), radii (S,), bounding centre (3,), radius)."""
+    spheres = robot.collision_spheres(tool, overshoot)
+    shapes = robot.link_shapes(tool)
+    chunks = {}
+    for link in ("RBicep", "RForeArm", "r_wrist", "tool"):
+        centers, radii = spheres[link]
+        chunks[link] = [(centers[c], radii[c], *_bounding(centers[c], radii[c]))
+                        for c in _split(centers, 0.03)]
+    return {"spheres": spheres,
+            "bicep_body": [Primitive.from_shape(s, "torso", l) for l in ("head", "LArm")
+                           for s in shapes[l]],
+            "bicep_prim": [Primitive.from_shape(s, "RBicep", "RBicep") for s in shapes["RBicep"]],
+            "chunks": chunks}
 
 
 def _split(centers: np.ndarray, max_radius: float) -> list[np.ndarray]:
@@ -429,8 +510,7 @@ class Checker:
         self.tool = robot.get_tool(TASK_TOOL[scene.task] if tool is None else tool)
         self.margin = float(margin)
         self.overshoot = float(overshoot)
-        spheres = robot.collision_spheres(self.tool, overshoot)
-        env = robot.env_links(self.tool)
+        spheres = _arm_geometry(self.tool, self.overshoot)["spheres"]
         self.towel_depth = None if towel_depth is None else float(towel_depth)
         self.towel_prims = []            # the lowered slab of the towel-table rule
         if self.towel_depth is not None:
@@ -456,21 +536,15 @@ class Checker:
                                                 profile=vessel.profile))
         for ob in scene.obstacles:
             self.compact_prims.append(_obstacle_primitive(ob, self.obstacle_pad))
-        scene_prims = self.static_prims + self.compact_prims
 
         # Torso, head and left arm: clearance table over the hip angle.
-        torso_links = [l for l in ("torso", "head", "LArm") if l in env["other"]]
-        tc = np.vstack([spheres[l][0] for l in torso_links])
-        tr = np.concatenate([spheres[l][1] for l in torso_links])
-        self._hip_grid = np.linspace(robot.LOWER[0], robot.UPPER[0], hip_samples)
-        Qh = np.zeros((hip_samples, 6))
-        Qh[:, 0] = self._hip_grid
-        Ct, pt = robot.chain_columns(Qh, np.eye(3))[robot.LINK_NAMES.index("torso")]
-        pts = np.einsum("jin,sj->nsi", Ct, tc) + pt.T[:, None, :]
-        table_prims = [p for p in scene_prims if p.name != "table" or "torso" in env["table"]]
-        self._hip_table = (_min_sd(table_prims, pts) - tr).min(axis=1)
-        rel = tc + [0.0, 0.0, robot.HIP_TO_TORSO]          # sphere centres relative to the hip
-        self._hip_speed = float(np.max(np.hypot(rel[:, 0], rel[:, 2])))   # metres per radian
+        # (floor, table and chair cached: _static_hip_table)
+        self._hip_grid, pts, tr, self._hip_speed = _hip_spheres(self.tool, self.overshoot,
+                                                                hip_samples)
+        static = _static_hip_table(self.tool, self.overshoot, hip_samples, scene.table,
+                                   chair_key)
+        self._hip_table = fastcollide.sphere_clearance(
+            pts, tr, *fastcollide.pack_prims(self.compact_prims), static)
         self._hip_step = self._hip_grid[1] - self._hip_grid[0]
 
         # Right-arm and tool groups, each with its tests.
@@ -478,12 +552,10 @@ class Checker:
         towel_grid = (_static_grid(scene.table, chair_key, False, grid_step)
                       if self.tool.touches_table else world_grid)
         torso_grid = _torso_grid(grid_step)
-        shapes = robot.link_shapes(self.tool)
-        bicep_body = [Primitive.from_shape(s, "torso", l) for l in ("head", "LArm") for s in shapes[l]]
-        bicep_prim = [Primitive.from_shape(s, "RBicep", "RBicep") for s in shapes["RBicep"]]
+        arm = _arm_geometry(self.tool, self.overshoot)
+        bicep_body, bicep_prim = arm["bicep_body"], arm["bicep_prim"]
         self.groups = []
         for link in ("RBicep", "RForeArm", "r_wrist", "tool"):
-            centers, radii = spheres[link]
             tests = [_Test("world", grid=towel_grid if link == "tool" else world_grid)]
             if self.compact_prims:
                 tests.append(_Test("world", prims=self.compact_prims))
@@ -495,9 +567,8 @@ class Checker:
                 tests.append(_Test("RBicep", prims=bicep_prim))
                 if self.towel_prims:
                     tests.append(_Test("world", prims=self.towel_prims))
-            for chunk in _split(centers, 0.03):
-                mid, rad = _bounding(centers[chunk], radii[chunk])
-                self.groups.append({"link": link, "centers": centers[chunk], "radii": radii[chunk],
+            for centers, radii, mid, rad in arm["chunks"][link]:
+                self.groups.append({"link": link, "centers": centers, "radii": radii,
                                     "mid": mid, "rad": rad, "tests": tests})
 
     # -- kinematics ------------------------------------------------------

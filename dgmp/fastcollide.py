@@ -106,14 +106,13 @@ def pack(checker) -> tuple:
         gtab.append((offset, *g._strides, *g._hi_index, *g.lo, g.step, lo, len(grid_prims)))
         values.append(g.values)
         offset += len(g.values)
-    geo: list = []
-    par = np.vstack([_prim_row(p, geo) for p in prims]) if prims else np.zeros((0, _NPAR))
+    par, geo = pack_prims(prims)
     return (np.asarray(g_rows, np.int64).reshape(-1, 5), np.asarray(g_mid, float).reshape(-1, 4),
             np.vstack(g_centres).astype(float), np.concatenate(g_radii).astype(float),
             np.asarray(test_rows, np.int64).reshape(-1, 4), np.asarray(test_prims, np.int64),
             np.concatenate(values) if values else np.zeros(0, np.float32),
             np.asarray(gtab, float).reshape(-1, _NGRID), np.asarray(grid_prims, np.int64),
-            par, np.concatenate(geo + [np.zeros(0)]).astype(float))
+            par, geo)
 
 
 # The helpers take a point as three floats and at most two arrays: numba reference-counts
@@ -375,4 +374,51 @@ def bounds(poses, q0, threshold, stop_at_hit, hip_table, hip_lo, hip_step, hip_s
                     break
             gi += 1
         out[n] = best
+    return out
+
+
+def pack_prims(prims: list) -> tuple[np.ndarray, np.ndarray]:
+    """The primitive table and geometry (``par``, ``geo``) of a list of primitives, in order."""
+    geo: list = []
+    par = np.vstack([_prim_row(p, geo) for p in prims]) if prims else np.zeros((0, _NPAR))
+    return par, np.concatenate(geo + [np.zeros(0)]).astype(float)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def sphere_clearance(centres, radii, par, geo, start):  # pragma: no cover (compiled)
+    """Smallest signed distance of each row's spheres to the primitives: the checker's hip table.
+
+    min over spheres s and primitives i of ``sd_i(centre_s) - radius_s``, ``Primitive.sd``
+    (pad included), and ``start``. A primitive with a bounding sphere (revolved shapes) is
+    measured exactly only where the distance to that sphere, a lower bound, is below the
+    row's current minimum: the minimum is the same.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (H, S, 3)
+        Sphere centres of each row, in the primitives' frame, metres.
+    radii : ndarray, shape (S,)
+    par, geo
+        :func:`pack_prims`.
+    start : ndarray, shape (H,)
+        A clearance already known (of other primitives; +inf for none), metres.
+
+    Returns
+    -------
+    ndarray, shape (H,)
+        Metres.
+    """
+    H, S = centres.shape[0], centres.shape[1]
+    out = np.empty(H)
+    for h in prange(H):
+        best = start[h]
+        for s in range(S):
+            px, py, pz, r = centres[h, s, 0], centres[h, s, 1], centres[h, s, 2], radii[s]
+            for i in range(par.shape[0]):
+                if par[i, _HASBS] != 0.0:
+                    x, y, z = px - par[i, _BSC], py - par[i, _BSC + 1], pz - par[i, _BSC + 2]
+                    if np.sqrt(x * x + y * y + z * z) - par[i, _BSR] - par[i, _PAD] - r >= best:
+                        continue
+                best = min(best, _sd(i, px, py, pz, par, geo) - r)
+        out[h] = best
     return out

@@ -1,5 +1,7 @@
 """Tests of dgmp.collision: conservative agreement with PyBullet, exact distances, edges."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -286,3 +288,42 @@ def test_compiled_bounds_equal_the_numpy_steps(tmp_path):
         hit = checker._bounds(Q, checker.margin, True) < checker.margin
         np.testing.assert_array_equal(hit, checker._bounds_numpy(Q, checker.margin, True) < checker.margin)
         assert 0 < hit.sum() < len(Q)
+
+
+def test_hip_table_is_the_smallest_distance_of_the_torso_spheres(tmp_path):
+    """The clearance table over the hip angle (compiled, floor, table and chair cached) equals
+    min over spheres and primitives of sd - radius computed with NumPy in scenes with vessels,
+    obstacles, a padded mesh and for a tool that is not one of robot.TOOLS: bitwise, except
+    for the mesh hull's plane distances (BLAS products in NumPy), to rounding."""
+    from dgmp.collision import _min_sd
+    path = tmp_path / "wedge.obj"
+    trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
+    sugar = tasks.nominal_scene("sugar")
+    towel = robot.TOOLS["towel"]
+    other = dataclasses.replace(towel, shapes=(dataclasses.replace(towel.shapes[0], radius=0.01),))
+    checkers = [Checker(sc, tool) for sc, tool in SCENES.values()] + [
+        Checker(sugar.with_obstacles(
+            Obstacle("mesh", Pose([0.10, -0.12, 0.36]), {"file": str(path), "scale": 1.0}, "w")),
+            "spoon", obstacle_pad=0.02),
+        Checker(tasks.nominal_scene("cleaning"), other, hip_samples=300)]
+    for checker in checkers:
+        spheres = robot.collision_spheres(checker.tool, checker.overshoot)
+        env = robot.env_links(checker.tool)
+        links = [l for l in ("torso", "head", "LArm") if l in env["other"]]
+        centres = np.vstack([spheres[l][0] for l in links])
+        radii = np.concatenate([spheres[l][1] for l in links])
+        Q = np.zeros((len(checker._hip_grid), 6))
+        Q[:, 0] = checker._hip_grid
+        C, p = robot.chain_columns(Q, np.eye(3))[robot.LINK_NAMES.index("torso")]
+        pts = np.einsum("jin,sj->nsi", C, centres) + p.T[:, None, :]
+        prims = [q for q in checker.static_prims + checker.compact_prims
+                 if q.name != "table" or "torso" in env["table"]]
+        ref = (_min_sd(prims, pts) - radii).min(axis=1)
+        if any(q.kind == "hull" for q in prims):
+            np.testing.assert_allclose(checker._hip_table, ref, rtol=0, atol=1e-15)
+        else:
+            np.testing.assert_array_equal(checker._hip_table, ref)
+    assert len(checkers[-1]._hip_table) == 300
+    def tool_radius(checker):
+        return max(g["radii"].max() for g in checker.groups if g["link"] == "tool")
+    assert tool_radius(checkers[-1]) < tool_radius(checkers[-3])        # its own, smaller towel
