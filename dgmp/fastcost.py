@@ -22,7 +22,8 @@ Three things make one evaluation cheap:
 
 :func:`h_sum` is the value of :meth:`dgmp.model.CostMetric.terms` summed over its blocks, to
 rounding (``tests/test_fastcost.py``); the walk of the chain is :func:`dgmp.robot.point_chain`,
-as in :func:`dgmp.robot.tool_points`.
+as in :func:`dgmp.robot.tool_points`. :func:`gauss_newton` adds the Gauss-Newton matrix and the
+gradient, for the guiding path (:mod:`dgmp.guide`, :mod:`dgmp.repair`).
 """
 
 from __future__ import annotations
@@ -298,3 +299,109 @@ def joint_bound_sums(X1, X2, t1, t2, tau, S0, S1, S2, B0, B1, C0, floor):  # pra
                 val += x * s0 * xj + 2.0 * d * f1 * xj + d * f2 * dj
         out[e] = (val if val > 0.0 else 0.0) + floor * dt
     return out
+
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _linearize(q, tm, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, GN, grad,
+               r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)
+    """H(q, tm), returned, with its Gauss-Newton matrix written to GN (D, D) and half its
+    gradient to grad (D,) (see :func:`gauss_newton`); r (D,), v (3,), dv (D, 3), dk (3P,),
+    Jk and AJ (3P, D) are scratch."""
+    D = q.shape[0]
+    P = hand_points.shape[0]
+    n = A.shape[1]
+    S = joint.shape[0]
+    for i in range(D):
+        r[i] = q[i] - mean_j[tm, i]
+    hm = 0.0
+    for i in range(D):
+        acc = 0.0
+        for k in range(D):
+            GN[i, k] = W_j[tm, i, k]
+            acc += W_j[tm, i, k] * r[k]
+        grad[i] = acc
+        hm += acc * r[i]
+    if n > 0:
+        for p in range(P):                    # K(θ) and ∂K/∂θ, walked back from the hand
+            for a in range(3):
+                v[a] = hand_points[p, a]
+            dv[:, :] = 0.0
+            for st in range(S):
+                j = joint[st]
+                if j >= 0:
+                    ia, ib = plane[st, 0], plane[st, 1]
+                    cj, sj = np.cos(q[j]), np.sin(q[j])
+                    va, vb = v[ia], v[ib]
+                    v[ia], v[ib] = cj * va - sj * vb, sj * va + cj * vb
+                    for k in range(D):        # derivatives of the joints nearer the hand
+                        da, db = dv[k, ia], dv[k, ib]
+                        dv[k, ia], dv[k, ib] = cj * da - sj * db, sj * da + cj * db
+                    dv[j, ia], dv[j, ib] = -v[ib], v[ia]
+                for a in range(3):
+                    v[a] += origin[st, a]
+            for a in range(3):
+                dk[3 * p + a] = v[a] - K_hat[tm, 3 * p + a]
+                for k in range(D):
+                    Jk[3 * p + a, k] = dv[k, a]
+        hl = 0.0
+        for i in range(n):                    # A Δ + g: half the gradient in K
+            acc = g[tm, i]
+            for k in range(n):
+                acc += A[tm, i, k] * dk[k]
+            hl += (acc + g[tm, i]) * dk[i]
+            for k in range(D):
+                AJ[i, k] = 0.0
+            for l in range(n):
+                a_il = A[tm, i, l]
+                for k in range(D):
+                    AJ[i, k] += a_il * Jk[l, k]
+            for k in range(D):
+                grad[k] += Jk[i, k] * acc
+        for i in range(D):
+            for k in range(D):
+                acc = 0.0
+                for l in range(n):
+                    acc += Jk[l, i] * AJ[l, k]
+                GN[i, k] += acc
+        hm += c_l[tm] + hl
+    return hm
+
+
+@njit(cache=True, nogil=True)
+def gauss_newton(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
+    """H with its Gauss-Newton matrix and gradient, for each configuration (the guiding path's
+    Levenberg-Marquardt steps, :mod:`dgmp.guide`).
+
+    H = rᵀ W_j r + c + 2 gᵀΔ + Δᵀ A Δ (:func:`landmark_quadratic`), with r = θ - θ̂_t and
+    Δ = K(θ) - K̂_t; with J = ∂K/∂θ (3P, 6), the Gauss-Newton matrix is W_j + Jᵀ A J and
+    half the gradient W_j r + Jᵀ (g + A Δ): the values of Σ_k J_kᵀ W_k J_k and Σ_k J_kᵀ W_k r_k
+    over the blocks of :meth:`dgmp.model.CostMetric.linearize`, to rounding. J is carried along
+    the chain walk: a joint's rotation turns the derivatives already taken, and its own
+    derivative is the rotated point turned by 90 degrees in the joint's plane.
+
+    Parameters
+    ----------
+    Q, t, hand_points, ..., c_l
+        As for :func:`h_sum`.
+
+    Returns
+    -------
+    GN : ndarray, shape (N, 6, 6)
+        Gauss-Newton matrix (half the Gauss-Newton Hessian), symmetric.
+    grad : ndarray, shape (N, 6)
+        Half the gradient of H, per radian.
+    h : ndarray, shape (N,)
+        H, not clipped.
+    """
+    N, D = Q.shape
+    n = A.shape[1]
+    GN = np.empty((N, D, D))
+    grad = np.empty((N, D))
+    h = np.empty(N)
+    r, v, dv = np.empty(D), np.empty(3), np.empty((D, 3))
+    dk, Jk, AJ = np.empty(n), np.empty((n, D)), np.empty((n, D))
+    for m in range(N):
+        h[m] = _linearize(Q[m], t[m], hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
+                          g, c_l, GN[m], grad[m], r, v, dv, dk, Jk, AJ)
+    return GN, grad, h

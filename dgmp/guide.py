@@ -10,17 +10,20 @@ Method
 ------
 H is a weighted sum of squared residuals, ``H = Σ_k r_kᵀ W_k r_k`` (joint angles, and the tool
 points in each landmark frame), so each slot is a small bounded nonlinear least-squares problem.
-All slots take batched *projected Levenberg-Marquardt* steps:
+Every slot takes *projected Levenberg-Marquardt* steps (compiled, one loop per slot:
+:func:`dgmp.fastguide.lm_iterations`; :func:`lm_iterations_numpy` is the same in NumPy, all
+slots in one batch):
 
 1. linearise, ``A = Σ_k J_kᵀ W_k J_k`` (Gauss-Newton Hessian / 2) and ``g = Σ_k J_kᵀ W_k r_k``
-   (gradient / 2), with J from the analytic FK Jacobian (:meth:`CostMetric.linearize`);
+   (gradient / 2), with J the analytic FK Jacobian (:func:`dgmp.fastcost.gauss_newton`, equal to
+   the blocks of :meth:`CostMetric.linearize` to rounding);
 2. the *active set*: joints on a limit whose gradient pushes them further out are held fixed
    (their rows and columns of A are replaced by the identity, their g entries zeroed), the
    projected-Newton rule of Bertsekas (1982);
 3. solve ``(A_f + μ diag A_f) δ = -g_f`` per slot, project ``θ + δ`` onto the limits, keep it
-   only if it lowers H; μ falls by 3 after a success and rises by 4 after a failure, per slot;
+   only if it lowers H; μ falls by 3 after a success and rises by 4 after a failure;
 4. a slot is finished when the decrease a full Gauss-Newton step predicts, ``g_fᵀ A_f⁻¹ g_f``,
-   falls below ``tol`` times its cost, or its damping saturates; finished slots leave the batch.
+   falls below ``tol`` times its cost, or its damping saturates.
 
 Steps are only ever accepted when they lower H, and the iteration starts from the mean
 demonstrated joint angles θ̂_t (clipped to the limits, already in the valley of H), so every
@@ -44,15 +47,25 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from dgmp import robot
+from dgmp import fastcost, fastguide, robot
 
 __all__ = ["guiding_path", "projected_gradient"]
 
 _MU0, _MU_MIN, _MU_MAX = 1e-3, 1e-12, 1e10
+_EPS = 1e-10                    # a joint this close to a limit is on it (the active set)
 
 
 def _gauss_newton(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``A = Σ JᵀWJ`` (N, 6, 6) and ``g = Σ JᵀWr`` (N, 6) at configurations x (N, 6)."""
+    """``A = Σ JᵀWJ`` (N, 6, 6) and ``g = Σ JᵀWr`` (N, 6) at configurations x (N, 6), compiled
+    (:func:`dgmp.fastcost.gauss_newton`, one quadratic for all landmarks)."""
+    A, g, _ = fastcost.gauss_newton(np.ascontiguousarray(x, dtype=float),
+                                    np.asarray(t).astype(np.int64), *H._kernel_args())
+    return A, g
+
+
+def _gauss_newton_numpy(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_gauss_newton` from the blocks of :meth:`CostMetric.linearize` (the tests'
+    reference)."""
     n, d = x.shape
     A = np.zeros((n, d, d))
     g = np.zeros((n, d))
@@ -95,7 +108,7 @@ def lm_step(H, x: np.ndarray, t: np.ndarray, mu: np.ndarray):
     return np.clip(x + step, robot.LOWER, robot.UPPER), Af, gf
 
 
-def _fixed(x: np.ndarray, g: np.ndarray, eps: float = 1e-10) -> np.ndarray:
+def _fixed(x: np.ndarray, g: np.ndarray, eps: float = _EPS) -> np.ndarray:
     """Joints held at a limit: on the bound with the descent direction pointing outside."""
     return ((x <= robot.LOWER + eps) & (g > 0)) | ((x >= robot.UPPER - eps) & (g < 0))
 
@@ -157,9 +170,36 @@ def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
         raise ValueError(f"max_iter: expected a non-negative integer, got {max_iter!r}")
     if not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol: expected a finite number >= 0, got {tol!r}")
-    lo, hi = robot.LOWER, robot.UPPER
+    x = np.clip(x, robot.LOWER, robot.UPPER)
+    x, _, stalled = fastguide.lm_iterations(
+        np.ascontiguousarray(x), np.arange(T, dtype=np.int64), robot.LOWER, robot.UPPER,
+        int(max_iter), float(tol), _MU0, _MU_MIN, _MU_MAX, _EPS, *H._kernel_args())
+    return _polish(H, x, np.flatnonzero(stalled)) if stalled.any() else x
+
+
+def lm_iterations_numpy(H, x: np.ndarray, max_iter: int = 100,
+                        tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The iterations of :func:`guiding_path` in NumPy, all slots in one batch (the reference
+    of the compiled :func:`dgmp.fastguide.lm_iterations`, which returns the same).
+
+    Parameters
+    ----------
+    H : CostMetric
+    x : ndarray, shape (T, 6)
+        Start, within the joint limits, radians.
+    max_iter, tol
+        As for :func:`guiding_path`.
+
+    Returns
+    -------
+    x : ndarray, shape (T, 6)
+    cost : ndarray, shape (T,)
+    stalled : ndarray of bool, shape (T,)
+        Slots left for :func:`_polish`.
+    """
+    T = len(x)
     t_all = np.arange(T)
-    x = np.clip(x, lo, hi).copy()
+    x = np.array(x, float)
     cost = H(x, t_all)
     mu = np.full(T, _MU0)
     running = np.ones(T, bool)
@@ -182,8 +222,7 @@ def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
         converged = predicted <= np.maximum(tol * cost[idx], 1e-12)
         running[idx[converged | (mu[idx] >= _MU_MAX)]] = False
         stalled[idx[~converged & (mu[idx] >= _MU_MAX)]] = True
-    stalled |= running                                            # max_iter reached
-    return _polish(H, x, np.flatnonzero(stalled)) if stalled.any() else x
+    return x, cost, stalled | running                             # max_iter reached: stalled
 
 
 def _polish(H, x: np.ndarray, idx: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dgmp import mcrrm, model, planning, robot
+from dgmp import fastcost, mcrrm, model, planning, robot
 from learning_demos import Pose, sugar_demos
 
 
@@ -124,3 +124,19 @@ def test_edge_sums_do_not_depend_on_the_thread_count(sugar_metric):
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(one, many)
+
+
+def test_gauss_newton_equals_the_sum_over_the_linearised_blocks(sugar_metric):
+    """dgmp.fastcost.gauss_newton (one quadratic for all landmarks, Jacobian carried along the
+    chain) gives Σ JᵀWJ, Σ JᵀWr and H of CostMetric.linearize's blocks over the joint range."""
+    from dgmp import guide
+    H = sugar_metric
+    rng = np.random.default_rng(4)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, (2000, 6))
+    t = rng.integers(0, H.T, 2000)
+    A_ref, g_ref = guide._gauss_newton_numpy(H, Q, t)
+    A, g, h = fastcost.gauss_newton(Q, t, *H._kernel_args())
+    np.testing.assert_allclose(A, A_ref, rtol=1e-12, atol=1e-12 * np.abs(A_ref).max())
+    np.testing.assert_allclose(g, g_ref, rtol=1e-12, atol=1e-12 * np.abs(g_ref).max())
+    np.testing.assert_allclose(np.maximum(h, 0.0), H(Q, t), rtol=1e-12, atol=1e-12 * h.max())
+    np.testing.assert_allclose(A, A.transpose(0, 2, 1), rtol=0, atol=1e-12 * np.abs(A).max())

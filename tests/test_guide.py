@@ -151,3 +151,22 @@ def test_other_start_reaches_the_same_path(sugar_case):
     t = np.arange(m.T)
     np.testing.assert_allclose(H(other, t), H(path, t), rtol=1e-6)
     np.testing.assert_allclose(other, path, atol=1e-3)
+
+
+@pytest.mark.parametrize("max_iter", [100, 3])
+def test_compiled_iterations_equal_the_numpy_batch(sugar_case, limit_case, max_iter):
+    """dgmp.fastguide.lm_iterations (one compiled loop per slot) ends where the batched NumPy
+    iteration does: same stalled slots (none converge in 3 iterations), iterates within 1e-7 rad
+    and costs within 1e-10 relative, also with slots held on a joint limit."""
+    from dgmp import fastguide
+    for H in (sugar_case[1], limit_case[0]):
+        x0 = np.clip(H.model.joint_mean, robot.LOWER, robot.UPPER)
+        x_ref, c_ref, s_ref = guide.lm_iterations_numpy(H, x0, max_iter)
+        x, c, s = fastguide.lm_iterations(x0, np.arange(H.T), robot.LOWER, robot.UPPER,
+                                          max_iter, 1e-9, guide._MU0, guide._MU_MIN,
+                                          guide._MU_MAX, guide._EPS, *H._kernel_args())
+        np.testing.assert_array_equal(s, s_ref)
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(c, c_ref, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(c, H(x, np.arange(H.T)), rtol=1e-12, atol=1e-14)
+        assert s.any() == (max_iter == 3)
