@@ -14,6 +14,8 @@ The formulas are those of :mod:`dgmp.collision` (``Primitive.sd`` and ``bound``,
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit, prange
 
@@ -35,8 +37,22 @@ _GOFF, _GSTR, _GTOP, _GLO, _GSTEP, _GP0, _GP1 = 0, 1, 4, 7, 10, 11, 12
 _NGRID = 13
 
 
-def _prim_row(prim, geo: list) -> np.ndarray:
-    """A primitive's row; its profile (r, z pairs) or hull planes (n, offset) go to ``geo``."""
+def _prim_row(prim, geo: list, offset: int) -> np.ndarray:
+    """A primitive's row; its profile (r, z pairs) or hull planes (n, offset) go to ``geo``,
+    where they start at ``offset``. Kept on the primitive (``_row``) for the next checker that
+    shares it (the robot's own primitives)."""
+    cached = prim.__dict__.get("_row")
+    if cached is None:
+        cached = prim._row = _prim_row_and_geometry(prim)
+    row, extra = cached
+    row = row.copy()
+    row[_G0], row[_G1] = offset, offset + len(extra)
+    geo.append(extra)
+    return row
+
+
+def _prim_row_and_geometry(prim) -> tuple[np.ndarray, np.ndarray]:
+    """A primitive's row (without its geometry's offsets) and its geometry, flat."""
     row = np.zeros(_NPAR)
     p = prim.p
     centre = p.get("center", p.get("origin"))
@@ -58,10 +74,7 @@ def _prim_row(prim, geo: list) -> np.ndarray:
     row[_KIND] = KINDS[prim.kind]
     extra = (p["profile"].ravel() if prim.kind == "revolved" else
              np.c_[p["normals"], p["offsets"]].ravel() if prim.kind == "hull" else np.zeros(0))
-    row[_G0] = sum(len(g) for g in geo)
-    row[_G1] = row[_G0] + len(extra)
-    geo.append(extra)
-    return row
+    return row, np.asarray(extra, dtype=float)
 
 
 def pack(checker) -> tuple:
@@ -99,18 +112,17 @@ def pack(checker) -> tuple:
         g_rows.append((LINKS.index(grp["link"]), first_test, len(test_rows), s0,
                        s0 + len(grp["centers"])))
         g_mid.append((*grp["mid"], grp["rad"]))
-    values, gtab, grid_prims, offset = [], [], [], 0
+    gtab, grid_prims, offset = [], [], 0
     for g in grids:
         lo = len(grid_prims)
         grid_prims.extend(prim_ids(g.prims))
         gtab.append((offset, *g._strides, *g._hi_index, *g.lo, g.step, lo, len(grid_prims)))
-        values.append(g.values)
         offset += len(g.values)
     par, geo = pack_prims(prims)
     return (np.asarray(g_rows, np.int64).reshape(-1, 5), np.asarray(g_mid, float).reshape(-1, 4),
             np.vstack(g_centres).astype(float), np.concatenate(g_radii).astype(float),
             np.asarray(test_rows, np.int64).reshape(-1, 4), np.asarray(test_prims, np.int64),
-            np.concatenate(values) if values else np.zeros(0, np.float32),
+            _grid_values(tuple(grids)),
             np.asarray(gtab, float).reshape(-1, _NGRID), np.asarray(grid_prims, np.int64),
             par, geo)
 
@@ -379,9 +391,21 @@ def bounds(poses, q0, threshold, stop_at_hit, hip_table, hip_lo, hip_step, hip_s
 
 def pack_prims(prims: list) -> tuple[np.ndarray, np.ndarray]:
     """The primitive table and geometry (``par``, ``geo``) of a list of primitives, in order."""
-    geo: list = []
-    par = np.vstack([_prim_row(p, geo) for p in prims]) if prims else np.zeros((0, _NPAR))
+    geo, rows, offset = [], [], 0
+    for p in prims:
+        rows.append(_prim_row(p, geo, offset))
+        offset += len(geo[-1])
+    par = np.vstack(rows) if rows else np.zeros((0, _NPAR))
     return par, np.concatenate(geo + [np.zeros(0)]).astype(float)
+
+
+@functools.lru_cache(maxsize=8)
+def _grid_values(grids: tuple) -> np.ndarray:
+    """The values of distance grids one after another (a few million floats: copied once for
+    the cached grids that checkers share)."""
+    out = np.concatenate([g.values for g in grids]) if grids else np.zeros(0, np.float32)
+    out.setflags(write=False)
+    return out
 
 
 @njit(cache=True, nogil=True, parallel=True)
