@@ -303,11 +303,11 @@ def joint_bound_sums(X1, X2, t1, t2, tau, S0, S1, S2, B0, B1, C0, floor):  # pra
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _linearize(q, tm, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, GN, grad,
-               r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)
+def _linearize(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, GN,
+               grad, r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)
     """H(q, tm), returned, with its Gauss-Newton matrix written to GN (D, D) and half its
-    gradient to grad (D,) (see :func:`gauss_newton`); r (D,), v (3,), dv (D, 3), dk (3P,),
-    Jk and AJ (3P, D) are scratch."""
+    gradient to grad (D,) (see :func:`gauss_newton`); c, s (D,) are the cosines and sines of
+    q; r (D,), v (3,), dv (D, 3), dk (3P,), Jk and AJ (3P, D) are scratch."""
     D = q.shape[0]
     P = hand_points.shape[0]
     n = A.shape[1]
@@ -331,7 +331,7 @@ def _linearize(q, tm, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, 
                 j = joint[st]
                 if j >= 0:
                     ia, ib = plane[st, 0], plane[st, 1]
-                    cj, sj = np.cos(q[j]), np.sin(q[j])
+                    cj, sj = c[j], s[j]
                     va, vb = v[ia], v[ib]
                     v[ia], v[ib] = cj * va - sj * vb, sj * va + cj * vb
                     for k in range(D):        # derivatives of the joints nearer the hand
@@ -401,7 +401,11 @@ def gauss_newton(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
     h = np.empty(N)
     r, v, dv = np.empty(D), np.empty(3), np.empty((D, 3))
     dk, Jk, AJ = np.empty(n), np.empty((n, D)), np.empty((n, D))
+    c, s = np.empty(D), np.empty(D)
     for m in range(N):
-        h[m] = _linearize(Q[m], t[m], hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
-                          g, c_l, GN[m], grad[m], r, v, dv, dk, Jk, AJ)
+        for i in range(D):
+            c[i] = np.cos(Q[m, i])
+            s[i] = np.sin(Q[m, i])
+        h[m] = _linearize(Q[m], t[m], c, s, hand_points, joint, plane, origin, mean_j, W_j, A,
+                          K_hat, g, c_l, GN[m], grad[m], r, v, dv, dk, Jk, AJ)
     return GN, grad, h

@@ -99,8 +99,13 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
                r, dk)
         mu = mu0
         done = False
+        fresh = True                          # c, s are of x (else of a refused trial)
         for it in range(max_iter):
-            _linearize(x, tm, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
+            if not fresh:
+                for i in range(D):
+                    c[i] = np.cos(x[i])
+                    s[i] = np.sin(x[i])
+            _linearize(x, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
                        GN, grad, r, v, dv, dk, Jk, AJ)
             for i in range(D):                # the active set (projected Newton)
                 free[i] = not ((x[i] <= lower[i] + eps and grad[i] > 0.0)
@@ -122,7 +127,8 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
                 s[i] = np.sin(trial[i])
             new = _h(trial, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
                      g, c_l, r, dk)
-            if new < h:
+            fresh = new < h
+            if fresh:
                 for i in range(D):
                     x[i] = trial[i]
                 h = new
