@@ -142,6 +142,7 @@ Bohlin, R. and Kavraki, L. E. (2000). Path planning using lazy PRM. ICRA.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from time import perf_counter
@@ -215,7 +216,6 @@ class PlanningProblem:
     cost_bound: CostFn | None = None
     arclength: np.ndarray | None = None
     guide_tree: cKDTree = field(init=False, repr=False)
-    cov_sqrt: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         lower = np.array(self.lower, dtype=float)
@@ -253,11 +253,14 @@ class PlanningProblem:
         asym = np.abs(cov - cov.transpose(0, 2, 1)).max(axis=(1, 2)) / scale
         if np.any(asym > 1e-8):
             raise ValueError(f"guide_cov: slot {int(np.argmax(asym))} is not symmetric")
-        w, V = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))
-        neg = w.min(axis=1) < -1e-9 * scale
-        if np.any(neg):
-            raise ValueError(f"guide_cov: slot {int(np.flatnonzero(neg)[0])} is not positive "
-                             "semi-definite")
+        sym = 0.5 * (cov + cov.transpose(0, 2, 1))
+        try:                          # PSD to 1e-9 of its scale: a Cholesky factor of Σ + 1e-9 s I
+            np.linalg.cholesky(sym + (1e-9 * scale)[:, None, None] * np.eye(D))
+        except np.linalg.LinAlgError:  # (the eigenvalues decide, and name the slot)
+            neg = np.linalg.eigvalsh(sym).min(axis=1) < -1e-9 * scale
+            if np.any(neg):
+                raise ValueError(f"guide_cov: slot {int(np.flatnonzero(neg)[0])} is not "
+                                 "positive semi-definite") from None
         for name in ("cost", "in_collision", "edge_free"):
             if not callable(getattr(self, name)):
                 raise ValueError(f"{name}: must be callable")
@@ -274,10 +277,18 @@ class PlanningProblem:
                             ("guide_cov", cov)):
             value.flags.writeable = False
             object.__setattr__(self, name, value)
-        sqrt = V * np.sqrt(np.clip(w, 0.0, None))[:, None, :]  # Σ_t = S_t S_tᵀ
-        sqrt.flags.writeable = False
-        object.__setattr__(self, "cov_sqrt", sqrt)
         object.__setattr__(self, "guide_tree", cKDTree(guide))
+
+    @functools.cached_property
+    def cov_sqrt(self) -> np.ndarray:
+        """S_t with Σ_t = S_t S_tᵀ, shape (T, D, D), from the eigendecomposition of each
+        (symmetrised) guide covariance; computed on first use (a plan that draws no sample,
+        such as one whose guiding path is free, never needs it). Read-only."""
+        cov = self.guide_cov
+        w, V = np.linalg.eigh(0.5 * (cov + cov.transpose(0, 2, 1)))
+        sqrt = V * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
+        sqrt.flags.writeable = False
+        return sqrt
 
     @property
     def dim(self) -> int:
