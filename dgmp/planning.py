@@ -826,7 +826,9 @@ def anytime_benchmark(model, scenes: dict, methods=("mcrrm", "prm"), samples: in
     Every run uses the whole budget (no early stop), so that the cost at 1k, 10k and 100k
     samples is known; where the default stopping rule would have stopped is read off the same
     run's history (``mcrrm.convergence_stop``: a run with the rule repeats the full run up to
-    its stop).
+    its stop). Untimed before them: the first scene's problem is built and each method runs
+    500 samples on the last scene's, so that no timed run pays for a cache fill or numba's
+    compilation.
 
     Parameters
     ----------
@@ -855,9 +857,13 @@ def anytime_benchmark(model, scenes: dict, methods=("mcrrm", "prm"), samples: in
     from dgmp.mcrrm import guide_components
 
     out = {}
-    if scenes:  # warm-up (caches of the robot's collision geometry), not timed
-        first = next(iter(scenes.values()))
+    if scenes:  # warm-up, not timed: the caches of the robot's collision geometry, and numba's
+        # kernels (read from its disk cache, or compiled when the code changed) by short runs
+        first, last = next(iter(scenes.values())), list(scenes.values())[-1]
         build_problem(model, first, Checker(first, model.tool))
+        warm = build_problem(model, last, Checker(last, model.tool))
+        for method in methods:
+            plan_problem(warm, method, samples=min(samples, 500), seed=seed)
     for name, scene in scenes.items():
         t0 = perf_counter()
         problem = build_problem(model, scene, Checker(scene, model.tool))
