@@ -335,6 +335,25 @@ def test_bad_problem_fields_are_refused(problem, change, message):
         PlanningProblem(**fields)
 
 
+def test_guide_covariance_may_be_singular_and_its_square_root_comes_on_first_use(problem):
+    """A positive semi-definite covariance (rank 1, and zero) is accepted, one negative beyond
+    1e-9 of its scale is refused naming its slot; the square roots, computed when first read,
+    give S Sᵀ = Σ."""
+    cov = np.tile([[1.0, 1.0], [1.0, 1.0]], (100, 1, 1))
+    cov[7] = 0.0
+    p = PlanningProblem(**with_fields(problem, guide_cov=cov))
+    assert "cov_sqrt" not in p.__dict__
+    S = p.cov_sqrt
+    np.testing.assert_allclose(S @ S.transpose(0, 2, 1), cov, rtol=0, atol=1e-12)
+    assert not S.flags.writeable and p.cov_sqrt is S
+    bad = cov.copy()
+    bad[42] = np.diag([1.0, -1e-6])
+    with pytest.raises(ValueError, match="guide_cov: slot 42 is not positive"):
+        PlanningProblem(**with_fields(problem, guide_cov=bad))
+    bad[42] = np.diag([1.0, -1e-12])                   # rounding: within 1e-9 of the scale
+    PlanningProblem(**with_fields(problem, guide_cov=bad))
+
+
 def test_planar_problem_refuses_bad_arguments():
     """planar_problem rejects a non-positive floor and a degenerate polygon."""
     with pytest.raises(ValueError, match="floor"):
