@@ -694,7 +694,7 @@ class Checker:
         """
         return np.minimum(self._bounds(Q, cap, stop_at_hit=False), cap)
 
-    def edge_free(self, Qa, Qb, step: float = 0.02) -> np.ndarray:
+    def edge_free(self, Qa, Qb, step: float = 0.02, ends: bool = True) -> np.ndarray:
         """Whether straight C-space segments are free, checked at resolution ``step``.
 
         Every edge is sampled at its end points and at evenly spaced points
@@ -707,6 +707,10 @@ class Checker:
             Segment end points, radians.
         step : float
             Largest joint change between checked samples, radians.
+        ends : bool
+            Check the end points too (default). False for end points already known to be
+            free (a planner's nodes): only the samples between them are checked, and a
+            segment shorter than ``step`` in every joint has none.
 
         Returns
         -------
@@ -721,13 +725,16 @@ class Checker:
         if m == 0:
             return np.zeros(0, bool)
         segments = np.maximum(np.ceil(np.abs(Qb - Qa).max(axis=1) / step).astype(int), 1)
-        counts = segments + 1
+        first = 0 if ends else 1                          # samples first .. segments - first
+        counts = segments + 1 - 2 * first
         edge = np.repeat(np.arange(m), counts)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        t = (np.arange(counts.sum()) - starts[edge]) / segments[edge]
+        if edge.size == 0:
+            return np.ones(m, bool)
+        starts = np.cumsum(counts) - counts
+        t = (np.arange(counts.sum()) - starts[edge] + first) / segments[edge]
         pts = Qa[edge] + t[:, None] * (Qb - Qa)[edge]
         hit = self.in_collision(pts)
-        return ~np.logical_or.reduceat(hit, starts)
+        return np.bincount(edge[hit], minlength=m) == 0
 
     def reference_clearance(self, Q) -> np.ndarray:
         """Brute-force minimum over every counted sphere-primitive pair (no grids, tables or pruning).

@@ -120,7 +120,9 @@ Choices the paper leaves open (and what this module does)
   held about 90% of all cost terms.
 * **Collision contract**: ``in_collision(Q)[i]`` is True when configuration Q[i] collides;
   ``edge_free(A, B)[i]`` is True when the closed segment from A[i] to B[i] (endpoints
-  included) is free. The planner calls nothing but the problem's callables.
+  included) is free; if ``edge_free`` has a method ``interior(A, B)``, it is called for
+  segments between nodes (free end points) and need not check the end points again. The
+  planner calls nothing but the problem's callables.
 * **Storage**: nodes and edges live in flat growing numpy arrays (edge endpoints ``int32``,
   costs ``float64``, one state byte; no Python object per edge). Costs stay ``float64``: a
   plan's cost must equal its trajectory cost to 1e-12.
@@ -345,11 +347,17 @@ def checked_in_collision(problem: PlanningProblem, Q: np.ndarray) -> np.ndarray:
     return c
 
 
-def checked_edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``problem.edge_free(A, B)`` for A, B (M, D), checked to be shaped (M,); bool."""
+def checked_edge_free(problem: PlanningProblem, A: np.ndarray, B: np.ndarray,
+                      ends_free: bool = False) -> np.ndarray:
+    """``problem.edge_free(A, B)`` for A, B (M, D), checked to be shaped (M,); bool.
+
+    With ``ends_free`` (every A[i] and B[i] known to be collision-free) and an ``edge_free``
+    that has a method ``interior(A, B)`` (:class:`dgmp.planning.CheckerEdges`), that is called
+    instead: the same answer without checking the end points again."""
     if len(A) == 0:
         return np.zeros(0, dtype=bool)
-    f = np.asarray(problem.edge_free(A, B), dtype=bool)
+    check = getattr(problem.edge_free, "interior", None) if ends_free else None
+    f = np.asarray((check or problem.edge_free)(A, B), dtype=bool)
     if f.shape != (len(A),):
         raise ValueError(f"edge_free: expected output shape ({len(A)},), got {f.shape}")
     return f
@@ -630,7 +638,8 @@ def guide_components(problem: PlanningProblem) -> np.ndarray:
     free = ~checked_in_collision(problem, problem.guide)
     pair = np.flatnonzero(free[:-1] & free[1:])
     joined = np.zeros(problem.T - 1, dtype=bool)
-    joined[pair] = checked_edge_free(problem, problem.guide[pair], problem.guide[pair + 1])
+    joined[pair] = checked_edge_free(problem, problem.guide[pair], problem.guide[pair + 1],
+                                     ends_free=True)
     starts = free.copy()
     starts[1:] &= ~joined  # a free point starts a component unless joined to its predecessor
     labels = np.cumsum(starts) - 1
@@ -1153,7 +1162,7 @@ class Roadmap:
         if self.lazy:
             self.add_pairs(a, b, free=False)  # checked only if a shortest path uses them
         else:
-            free = checked_edge_free(self.problem, X[a], X[b])  # one batched check
+            free = checked_edge_free(self.problem, X[a], X[b], ends_free=True)  # one batch
             self.stats.segments_checked += len(a)
             self.stats.segments_blocked += int(np.count_nonzero(~free))
             self.add_pairs(a[free], b[free])
@@ -1206,7 +1215,7 @@ class Roadmap:
         and the edges now blocked, the other directions of level pairs included."""
         X = self.nodes
         src, dst = self._src.view(), self._dst.view()
-        free = checked_edge_free(self.problem, X[src[e]], X[dst[e]])
+        free = checked_edge_free(self.problem, X[src[e]], X[dst[e]], ends_free=True)
         state = self._state.data
         new = np.where(free, FREE, BLOCKED).astype(np.uint8)
         state[e] = (state[e] & ~np.uint8(_STATUS)) | new
@@ -1738,7 +1747,7 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
         # first (a colliding end spares the check of the segment)
         ok = ~checked_in_collision(problem, Xnew)
         rm.stats.segments_checked += int(np.count_nonzero(ok))
-        ok[ok] = checked_edge_free(problem, Xp[ok], Xnew[ok])
+        ok[ok] = checked_edge_free(problem, Xp[ok], Xnew[ok], ends_free=True)
         Xnew, parent, comp = Xnew[ok], parent[ok], comp[ok]
         if o.time_rule == "parent":  # k(x) near the parent's slot (module docstring, loops)
             tnew = time_index_window(problem, Xnew, rm.times[parent], window, arclength)

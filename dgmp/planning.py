@@ -271,6 +271,11 @@ class CheckerEdges:
         """True where the segment A[i]-B[i] (both (M, 6)) is free at resolution ``step``."""
         return self.checker.edge_free(A, B, self.step)
 
+    def interior(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` for end points known to be free: only the samples between them are
+        checked (the planners' edges between roadmap nodes, ``dgmp.mcrrm.checked_edge_free``)."""
+        return self.checker.edge_free(A, B, self.step, ends=False)
+
 
 def build_problem(model, scene, checker: Checker | None = None, *,
                   cost_floor: float = COST_FLOOR, edge_step: float = EDGE_STEP,

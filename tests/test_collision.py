@@ -159,6 +159,30 @@ def test_edge_free_is_the_dense_check_of_every_edge():
         checker.edge_free(Qa, Qb, 0.0)
 
 
+def test_edge_free_without_ends_checks_only_the_samples_between_them():
+    """ends=False checks the interpolated samples strictly between the end points: the same
+    answer as the full check for free end points, True for a segment shorter than the step
+    even between colliding ends, and it still catches a crossing of the table."""
+    sc, tool = SCENES["sugar+jar"]
+    checker = Checker(sc, tool)
+    rng = np.random.default_rng(12)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, size=(6000, 6))
+    free = Q[~checker.in_collision(Q)][:400]
+    Qa, Qb = free[:200], free[200:]
+    Qb[:50] = Qa[:50] + rng.uniform(-0.04, 0.04, (50, 6))   # one to three segments
+    np.testing.assert_array_equal(checker.edge_free(Qa, Qb, 0.02, ends=False),
+                                  checker.edge_free(Qa, Qb, 0.02))
+    hit = Q[checker.in_collision(Q)][:5]
+    assert checker.edge_free(hit, hit + 0.01, 0.02, ends=False).all()
+    assert not checker.edge_free(hit, hit + 0.01, 0.02).any()
+    above = robot.REST_Q.copy()
+    above[1] = -0.3
+    through = above.copy()
+    through[1] = 0.9
+    assert not checker.edge_free(above, through, 0.02, ends=False)[0]
+    assert checker.edge_free(Qa[:0], Qb[:0], 0.02, ends=False).shape == (0,)
+
+
 def test_mesh_obstacle_is_conservative(tmp_path):
     """A mesh obstacle (convex hull planes) never lets the checker miss a PyBullet contact."""
     path = tmp_path / "wedge.obj"

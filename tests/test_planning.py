@@ -533,3 +533,18 @@ def test_limit_tool_acceleration_known_answer():
     assert np.allclose(tau, np.sqrt(2 * step / 1.0), rtol=1e-3)
     with pytest.raises(ValueError, match="max_accel"):
         planning.limit_tool_acceleration(q, np.full(2, 0.1), "spoon", max_accel=0.0)
+
+
+@pytest.mark.parametrize("method, lazy", [("mcrrm", True), ("mcrrm", False), ("prm", True)])
+def test_edges_between_nodes_skip_their_known_free_ends_with_the_same_plan(jar_problem, method, lazy):
+    """The planners check edges between roadmap nodes with CheckerEdges.interior (end points
+    known free); a problem whose edge_free has no such method (every end point checked again)
+    gives the same roadmap, history and path."""
+    import dataclasses
+    full = jar_problem.edge_free
+    plain = dataclasses.replace(jar_problem, edge_free=lambda A, B: full(A, B))
+    assert hasattr(full, "interior") and not hasattr(plain.edge_free, "interior")
+    a, b = (planning.plan_problem(p, method, samples=1500, seed=3, lazy=lazy) for p in (jar_problem, plain))
+    assert a.solved and a.cost == b.cost and np.array_equal(a.q, b.q)
+    assert np.array_equal(a.nodes, b.nodes) and np.array_equal(a.edges, b.edges)
+    assert [h[:2] for h in a.history] == [h[:2] for h in b.history]
