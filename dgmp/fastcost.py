@@ -69,28 +69,84 @@ def landmark_quadratic(Rcat: np.ndarray, Ro: np.ndarray, mean_l: np.ndarray,
     T, M, n = mean_l.shape
     if M == 0:
         return np.zeros((T, 0, 0)), np.zeros((T, 0)), np.zeros((T, 0)), np.zeros(T)
-    P = n // 3
-    A, b = np.zeros((T, n, n)), np.zeros((T, n))
-    parts = []
-    for j in range(M):
-        B = np.kron(np.eye(P), Rcat[:, 3 * j:3 * j + 3])
-        m = np.tile(Ro[3 * j:3 * j + 3], P)[None, :] + mean_l[:, j]
-        BW = B @ W_l[:, j]                                     # (T, n, n)
-        A += BW @ B.T
-        b += (BW @ m[:, :, None])[:, :, 0]
-        parts.append((B, m))
-    A = 0.5 * (A + A.transpose(0, 2, 1))
+    args = (np.ascontiguousarray(Rcat, dtype=float), np.ascontiguousarray(Ro, dtype=float),
+            np.ascontiguousarray(mean_l, dtype=float), np.ascontiguousarray(W_l, dtype=float))
+    A, b = _landmark_forms(*args)
     try:
         K_hat = np.linalg.solve(A, b[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:                             # a singular slot: least squares
         K_hat = np.stack([np.linalg.lstsq(a, v, rcond=None)[0] for a, v in zip(A, b)])
-    g, c = np.zeros((T, n)), np.zeros(T)
-    for (B, m), W in zip(parts, W_l.transpose(1, 0, 2, 3)):
-        res = K_hat @ B - m                                   # B_jᵀ K̂_t - m_tj, (T, n)
-        Wr = (W @ res[:, :, None])[:, :, 0]
-        g += Wr @ B.T
-        c += np.einsum("tk,tk->t", res, Wr)
+    g, c = _landmark_residual(*args, np.ascontiguousarray(K_hat))
     return A, K_hat, g, np.maximum(c, 0.0)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _landmark_forms(Rcat, Ro, mean_l, W_l):  # pragma: no cover (compiled)
+    """A_t = Σ_j B_j W_tj B_jᵀ (symmetrised) and b_t = Σ_j B_j W_tj m_tj, (T, n, n) and (T, n),
+    for :func:`landmark_quadratic`; B_j is block-diagonal with R_j, so B_j W is R_j applied to
+    each row triple of W. Slots on numba's threads."""
+    T, M, n = mean_l.shape
+    P = n // 3
+    A = np.zeros((T, n, n))
+    b = np.zeros((T, n))
+    for t in prange(T):
+        BW = np.empty((n, n))
+        m = np.empty(n)
+        for j in range(M):
+            for i in range(n):                # m_tj = R_jᵀ o_j + x̂_t^(j)
+                m[i] = Ro[3 * j + i % 3] + mean_l[t, j, i]
+            for p in range(P):                # (B_j W)[p a, :] = Σ_c R_j[a, c] W[p c, :]
+                for a in range(3):
+                    for k in range(n):
+                        acc = 0.0
+                        for c in range(3):
+                            acc += Rcat[a, 3 * j + c] * W_l[t, j, 3 * p + c, k]
+                        BW[3 * p + a, k] = acc
+            for i in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += BW[i, k] * m[k]
+                b[t, i] += acc
+                for q in range(P):            # (B_j W B_jᵀ)[i, q e] = Σ_d BW[i, q d] R_j[e, d]
+                    for e in range(3):
+                        acc = 0.0
+                        for d in range(3):
+                            acc += BW[i, 3 * q + d] * Rcat[e, 3 * j + d]
+                        A[t, i, 3 * q + e] += acc
+        for i in range(n):
+            for k in range(i + 1, n):
+                v = 0.5 * (A[t, i, k] + A[t, k, i])
+                A[t, i, k] = v
+                A[t, k, i] = v
+    return A, b
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _landmark_residual(Rcat, Ro, mean_l, W_l, K_hat):  # pragma: no cover (compiled)
+    """g_t = Σ_j B_j W_tj r_tj and c_t = Σ_j r_tjᵀ W_tj r_tj with r_tj = B_jᵀ K̂_t - m_tj, (T, n)
+    and (T,), for :func:`landmark_quadratic`. Slots on numba's threads."""
+    T, M, n = mean_l.shape
+    P = n // 3
+    g = np.zeros((T, n))
+    c = np.zeros(T)
+    for t in prange(T):
+        res = np.empty(n)
+        for j in range(M):
+            for p in range(P):
+                for e in range(3):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += Rcat[a, 3 * j + e] * K_hat[t, 3 * p + a]
+                    res[3 * p + e] = acc - (Ro[3 * j + e] + mean_l[t, j, 3 * p + e])
+            for i in range(n):
+                wr = 0.0
+                for k in range(n):
+                    wr += W_l[t, j, i, k] * res[k]
+                c[t] += res[i] * wr
+                p, e = i // 3, i % 3          # g[p a] += R_j[a, e] (W r)[p e]
+                for a in range(3):
+                    g[t, 3 * p + a] += Rcat[a, 3 * j + e] * wr
+    return g, c
 
 
 @njit(cache=True, nogil=True, inline="always")
