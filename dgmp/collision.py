@@ -300,14 +300,21 @@ _WORLD_BOX = ((-0.40, -0.60, -0.02), (0.70, 0.45, 0.72))
 _TORSO_BOX = ((-0.40, -0.55, -0.40), (0.45, 0.35, 0.45))
 
 
-@functools.lru_cache(maxsize=8)
-def _static_grid(table, chair: tuple, with_table: bool, step: float) -> DistanceGrid:
-    """Cached world grid of floor, table (optional), chair and the robot's legs."""
+def _static_primitives(table, chair: tuple | None, with_table: bool = True) -> list:
+    """The floor, the table's boxes (optional) and the chair (its position and quaternion as one
+    tuple, or None), world frame."""
     prims = [Primitive("halfspace", "world", "floor", z=0.0)]
     if with_table:
         prims += _table_primitives(table)
     if chair is not None:
         prims.append(_chair_primitive(np.array(chair[:3]), np.array(chair[3:])))
+    return prims
+
+
+@functools.lru_cache(maxsize=8)
+def _static_grid(table, chair: tuple, with_table: bool, step: float) -> DistanceGrid:
+    """Cached world grid of floor, table (optional), chair and the robot's legs."""
+    prims = _static_primitives(table, chair, with_table)
     prims += [Primitive.from_shape(s, "world", "base_link")
               for s in robot.link_shapes()["base_link"]]
     grid = DistanceGrid(prims, *_WORLD_BOX, step=step)
@@ -375,11 +382,7 @@ def _static_hip_table(tool: robot.Tool, overshoot: float, hip_samples: int, tabl
                       chair: tuple | None) -> np.ndarray:
     """Cached clearance (H,) of the spheres of :func:`_hip_spheres` from the floor, the table
     (when the tool's arm is checked against it) and the chair, metres."""
-    prims = [Primitive("halfspace", "world", "floor", z=0.0)]
-    if "torso" in robot.env_links(tool)["table"]:
-        prims += _table_primitives(table)
-    if chair is not None:
-        prims.append(_chair_primitive(np.asarray(chair[:3]), np.asarray(chair[3:])))
+    prims = _static_primitives(table, chair, "torso" in robot.env_links(tool)["table"])
     _, centres, radii, _ = _hip_spheres(tool, overshoot, hip_samples)
     out = fastcollide.sphere_clearance(centres, radii, *fastcollide.pack_prims(prims),
                                        np.full(hip_samples, np.inf))
@@ -510,7 +513,7 @@ class Checker:
         self.tool = robot.get_tool(TASK_TOOL[scene.task] if tool is None else tool)
         self.margin = float(margin)
         self.overshoot = float(overshoot)
-        spheres = _arm_geometry(self.tool, self.overshoot)["spheres"]
+        arm = _arm_geometry(self.tool, self.overshoot)
         self.towel_depth = None if towel_depth is None else float(towel_depth)
         self.towel_prims = []            # the lowered slab of the towel-table rule
         if self.towel_depth is not None:
@@ -519,16 +522,13 @@ class Checker:
                                  f"not {self.tool.name!r}")
             if not (np.isfinite(self.towel_depth) and self.towel_depth >= 0):
                 raise ValueError(f"towel_depth: expected a finite number >= 0, got {towel_depth!r}")
-            extra = float(np.max(spheres["tool"][1]) - min(s.radius for s in self.tool.shapes))
+            extra = float(np.max(arm["spheres"]["tool"][1]) - min(s.radius for s in self.tool.shapes))
             self.towel_prims = [_pressed_slab(scene.table, self.towel_depth + self.margin + extra)]
 
         # Scene primitives (world frame).
         chair = scene.landmarks.get("chair")
         chair_key = None if chair is None else tuple(np.r_[chair.position, chair.quaternion])
-        self.static_prims = [Primitive("halfspace", "world", "floor", z=0.0)]
-        self.static_prims += _table_primitives(scene.table)
-        if chair is not None:
-            self.static_prims.append(_chair_primitive(chair.position, chair.quaternion))
+        self.static_prims = _static_primitives(scene.table, chair_key)
         self.compact_prims = []
         for vessel, pose in scene.vessels():
             self.compact_prims.append(Primitive("revolved", "world", vessel.name,
@@ -552,7 +552,6 @@ class Checker:
         towel_grid = (_static_grid(scene.table, chair_key, False, grid_step)
                       if self.tool.touches_table else world_grid)
         torso_grid = _torso_grid(grid_step)
-        arm = _arm_geometry(self.tool, self.overshoot)
         bicep_body, bicep_prim = arm["bicep_body"], arm["bicep_prim"]
         self.groups = []
         for link in ("RBicep", "RForeArm", "r_wrist", "tool"):
