@@ -200,12 +200,18 @@ def _sd(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _bsphere_sd(i, px, py, pz, par):  # pragma: no cover (compiled)
+    """Signed distance to primitive i's bounding sphere, pad included: a lower bound of its sd."""
+    x, y, z = px - par[i, _BSC], py - par[i, _BSC + 1], pz - par[i, _BSC + 2]
+    return np.sqrt(x * x + y * y + z * z) - par[i, _BSR] - par[i, _PAD]
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _bound(i, px, py, pz, par, geo):  # pragma: no cover (compiled)
     """Primitive.bound: the bounding-sphere distance, exact within 5 cm of it."""
     if par[i, _HASBS] == 0.0:
         return _sd(i, px, py, pz, par, geo)
-    x, y, z = px - par[i, _BSC], py - par[i, _BSC + 1], pz - par[i, _BSC + 2]
-    outer = np.sqrt(x * x + y * y + z * z) - par[i, _BSR] - par[i, _PAD]
+    outer = _bsphere_sd(i, px, py, pz, par)
     if outer < 0.05:
         return _sd(i, px, py, pz, par, geo)
     return outer
@@ -439,10 +445,8 @@ def sphere_clearance(centres, radii, par, geo, start):  # pragma: no cover (comp
         for s in range(S):
             px, py, pz, r = centres[h, s, 0], centres[h, s, 1], centres[h, s, 2], radii[s]
             for i in range(par.shape[0]):
-                if par[i, _HASBS] != 0.0:
-                    x, y, z = px - par[i, _BSC], py - par[i, _BSC + 1], pz - par[i, _BSC + 2]
-                    if np.sqrt(x * x + y * y + z * z) - par[i, _BSR] - par[i, _PAD] - r >= best:
-                        continue
+                if par[i, _HASBS] != 0.0 and _bsphere_sd(i, px, py, pz, par) - r >= best:
+                    continue
                 best = min(best, _sd(i, px, py, pz, par, geo) - r)
         out[h] = best
     return out
