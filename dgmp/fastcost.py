@@ -357,7 +357,6 @@ def joint_bound_sums(X1, X2, t1, t2, tau, S0, S1, S2, B0, B1, C0, floor):  # pra
     return out
 
 
-
 @njit(cache=True, nogil=True, inline="always")
 def _linearize(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, GN,
                grad, r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)

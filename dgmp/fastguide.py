@@ -82,7 +82,7 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
     n = A.shape[1]
     Xo = X.copy()
     cost = np.empty(N)
-    stalled = np.zeros(N, np.bool_)
+    stalled = np.ones(N, np.bool_)           # until a slot converges
     for m in prange(N):
         x = Xo[m]
         tm = t[m]
@@ -98,7 +98,6 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
         h = _h(x, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
                r, dk)
         mu = mu0
-        done = False
         fresh = True                          # c, s are of x (else of a refused trial)
         for it in range(max_iter):
             if not fresh:
@@ -148,9 +147,6 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
             converged = predicted <= max(tol * h, 1e-12)
             if converged or mu >= mu_max:
                 stalled[m] = not converged
-                done = True
                 break
-        if not done:
-            stalled[m] = True
         cost[m] = h
     return Xo, cost, stalled
