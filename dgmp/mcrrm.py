@@ -955,15 +955,12 @@ class Roadmap:
         self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
         self._indptr = np.zeros(1, dtype=np.int32)
         self._graph_m = 0
-        # shortest paths kept between searches (dgmp.fastpath): adjacency lists of the first
-        # _linked_m edges, distances and tree edges from _sp_start over the first _sp_m edges
-        self._out_head = np.zeros(0, dtype=np.int64)
-        self._in_head = np.zeros(0, dtype=np.int64)
-        self._out_nxt = np.zeros(0, dtype=np.int64)
-        self._in_nxt = np.zeros(0, dtype=np.int64)
+        # shortest paths kept between searches (dgmp.fastpath): out- and in-edge rows of the
+        # first _out.m edges, distances and tree edges from _sp_start over the first _sp_m edges
+        self._out = fastpath.Adjacency()
+        self._in = fastpath.Adjacency()
         self._dist = np.zeros(0)
         self._pred = np.zeros(0, dtype=np.int64)
-        self._linked_m = 0
         self._sp_start = -1
         self._sp_m = 0
         # time rule "parent" (module docstring): connection edges whose slots lie more than
@@ -1006,8 +1003,8 @@ class Roadmap:
         """Bytes allocated by the node and edge arrays and the kept shortest paths (not the
         neighbour index)."""
         return sum(a.nbytes for a in (self._X, self._t, self._label, self._src, self._dst,
-                                      self._w, self._state, self._out_head, self._in_head,
-                                      self._out_nxt, self._in_nxt, self._dist, self._pred))
+                                      self._w, self._state, self._out, self._in, self._dist,
+                                      self._pred))
 
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Directed edges not known to collide, and which of them are pending.
@@ -1233,24 +1230,21 @@ class Roadmap:
         """Bring the kept distances from ``start`` up to the current nodes and edges."""
         n, m = self.n, self.m
         k = len(self._dist)
-        if k < n:                             # new nodes: unreached, empty lists
+        if k < n:                             # new nodes: unreached
             self._dist, self._pred = _fit(self._dist, n), _fit(self._pred, n)
-            self._out_head, self._in_head = _fit(self._out_head, n), _fit(self._in_head, n)
             self._dist[k:] = np.inf
-            for a in (self._pred, self._out_head, self._in_head):
-                a[k:] = -1
-        self._out_nxt, self._in_nxt = _fit(self._out_nxt, m), _fit(self._in_nxt, m)
+            self._pred[k:] = -1
         src, dst = self._src.view(), self._dst.view()
-        fastpath.link(self._out_head, self._out_nxt, src, self._linked_m, m)
-        fastpath.link(self._in_head, self._in_nxt, dst, self._linked_m, m)
-        self._linked_m = m
+        w, state = self._w.view(), self._state.view()
+        self._out.extend(src, dst, w, state, n)
+        self._in.extend(dst, src, w, state, n)
         if start != self._sp_start:          # another start: from scratch
             self._dist[:] = np.inf
             self._pred[:] = -1
             self._dist[start] = 0.0
             self._sp_start, self._sp_m = start, 0
-        fastpath.insert(self._sp_m, m, src, dst, self._w.view(), self._state.view(),
-                        self._out_head, self._out_nxt, self._dist[:n], self._pred[:n])
+        fastpath.insert(self._sp_m, m, src, dst, w, state, self._out, self._dist[:n],
+                        self._pred[:n])
         self._sp_m = m
 
     def shortest_path(self, start: int, goal: int, limit: float = np.inf):
@@ -1290,9 +1284,8 @@ class Roadmap:
             free, blocked = self._validate(e[pending])
             if free.all():
                 return cost, path
-            fastpath.block(blocked, src, dst, self._w.view(),
-                           self._state.view(), self._out_head, self._out_nxt, self._in_head,
-                           self._in_nxt, self._dist[:self.n], self._pred[:self.n])
+            fastpath.block(blocked, src, dst, self._out, self._in, self._dist[:self.n],
+                           self._pred[:self.n])
 
     def shortest_path_dijkstra(self, start: int, goal: int, limit: float = np.inf):
         """:meth:`shortest_path` (same arguments and result) by a Dijkstra over the whole

@@ -491,8 +491,7 @@ def test_kept_shortest_paths_equal_dijkstra_as_edges_are_added_and_blocked():
     n = 400
     src, dst = np.zeros(0, np.int32), np.zeros(0, np.int32)
     w, state = np.zeros(0), np.zeros(0, np.uint8)
-    out_head, in_head = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
-    out_nxt, in_nxt = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    out, into = fastpath.Adjacency(), fastpath.Adjacency()
     dist, pred = np.full(n, np.inf), np.full(n, -1, np.int64)
     dist[0] = 0.0
     recomputed = []
@@ -503,16 +502,14 @@ def test_kept_shortest_paths_equal_dijkstra_as_edges_are_added_and_blocked():
         src, dst = np.concatenate([src, a]), np.concatenate([dst, b])
         w = np.concatenate([w, np.round(rng.uniform(0.1, 2.0, k), 1)])   # ties on purpose
         state = np.concatenate([state, np.zeros(k, np.uint8)])
-        out_nxt, in_nxt = np.concatenate([out_nxt, np.zeros(k, np.int64)]), np.concatenate([in_nxt, np.zeros(k, np.int64)])
-        fastpath.link(out_head, out_nxt, src, m0, len(w))
-        fastpath.link(in_head, in_nxt, dst, m0, len(w))
-        fastpath.insert(m0, len(w), src, dst, w, state, out_head, out_nxt, dist, pred)
+        out.extend(src, dst, w, state, n)
+        into.extend(dst, src, w, state, n)
+        fastpath.insert(m0, len(w), src, dst, w, state, out, dist, pred)
         for batch in range(2):
             tree = pred[pred >= 0]
             pick = tree[rng.permutation(len(tree))[:int(rng.integers(1, 6))]]
             state[pick] = fastpath.BLOCKED
-            recomputed.append(fastpath.block(pick, src, dst, w, state, out_head, out_nxt,
-                                             in_head, in_nxt, dist, pred))
+            recomputed.append(fastpath.block(pick, src, dst, out, into, dist, pred))
             use = state != fastpath.BLOCKED
             ref = dijkstra(_min_graph(src[use], dst[use], w[use], n), directed=True, indices=0)
             np.testing.assert_allclose(dist, ref, rtol=1e-12, atol=0)
@@ -529,6 +526,43 @@ def test_kept_shortest_paths_equal_dijkstra_as_edges_are_added_and_blocked():
                     total += c
                 assert total == dist[goal]
     assert max(recomputed) > n // 4           # some blocked edge cut off a large subtree
+
+
+def test_adjacency_rows_hold_each_nodes_edges_by_decreasing_id_as_edges_and_nodes_are_added():
+    """fastpath.Adjacency after extensions in place and into grown arrays, with new nodes:
+    row u lists exactly the edges keyed u, newest first, with their other end and cost (inf
+    for the blocked ones, at extension or marked later)."""
+    from dgmp import fastpath
+    rng = np.random.default_rng(3)
+    adj = fastpath.Adjacency()
+    key, other = np.zeros(0, np.int32), np.zeros(0, np.int32)
+    w, state = np.zeros(0), np.zeros(0, np.uint8)
+    n = 5
+    grown = 0
+    for step in range(25):
+        n += int(rng.integers(0, 20))
+        k = int(rng.integers(0, 300))
+        key = np.concatenate([key, rng.integers(0, n, k).astype(np.int32)])
+        other = np.concatenate([other, rng.integers(0, n, k).astype(np.int32)])
+        w = np.concatenate([w, rng.uniform(0.1, 2.0, k)])
+        state = np.concatenate([state, rng.choice(np.uint8([0, 1, 2]), k)])
+        cap = len(adj.cost)
+        adj.extend(key, other, w, state, n)
+        grown += len(adj.cost) != cap
+        late = rng.permutation(len(w))[:3]
+        state[late] = fastpath.BLOCKED
+        adj.mark_blocked(late, key)
+        assert adj.n == n and adj.m == len(w) and adj.ptr[-1] == len(w)
+        for u in range(n):
+            row = slice(adj.ptr[u], adj.ptr[u + 1])
+            ids = np.flatnonzero(key == u)[::-1]
+            assert np.array_equal(adj.eid[row], ids)
+            assert np.array_equal(adj.end[row], other[ids])
+            blocked = (state[ids] & fastpath.STATUS_MASK) == fastpath.BLOCKED
+            assert np.array_equal(adj.cost[row], np.where(blocked, np.inf, w[ids]))
+    assert 1 < grown < 25                     # both kinds of merge ran
+    with pytest.raises(ValueError, match="fewer than"):
+        adj.extend(key, other, w, state, n - 1)
 
 
 def _min_graph(src, dst, w, n):
