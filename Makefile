@@ -8,6 +8,8 @@ STAMP := $(VENV)/.installed
 # QUICK=1 runs every notebook with its small-budget parameters (local previews only).
 QUICK ?= 0
 NB_TIMEOUT ?= 5400
+# `make bench` prints a benchmark of dgmp.bench: plan (default), learn or collision.
+BENCH ?= plan
 # One BLAS thread per process: on 2 shared cores, threaded BLAS in small matrix products
 # (weighted DTW, batched kinematics) is several times slower, and experiments run in parallel.
 export OPENBLAS_NUM_THREADS ?= 1
@@ -27,6 +29,9 @@ book: $(STAMP)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python -m dgmp.bench $(BENCH)
 
 lock:
 	$(BIN)/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras \

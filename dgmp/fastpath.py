@@ -137,6 +137,14 @@ class Adjacency:
                            other, w, state, self.m, m, n)
         self.m = m
 
+    def row_edges(self, nodes: np.ndarray) -> np.ndarray:
+        """The ids of the edges in the rows of ``nodes`` (k,), concatenated (int64)."""
+        nodes = np.unique(np.asarray(nodes, dtype=np.int64))
+        lo, hi = self.ptr[nodes], self.ptr[nodes + 1]
+        size = hi - lo
+        at = np.repeat(lo - np.cumsum(size) + size, size) + np.arange(int(size.sum()))
+        return self.eid[at].astype(np.int64)
+
     def mark_blocked(self, edges: np.ndarray, key: np.ndarray) -> None:
         """Set the cost of ``edges`` (ids, shape (k,)) to ``inf`` in their rows (edges not yet
         added are skipped: :meth:`extend` reads their state)."""

@@ -101,7 +101,12 @@ Choices the paper leaves open (and what this module does)
   the extension edge of a new node is checked at once (it decides whether the node exists;
   the new end first, then the segment), but the RRG connection edges are stored *pending*
   with their costs and checked only when a Dijkstra run returns a path through them; an edge
-  found in collision is deleted and Dijkstra repeated until the path is fully checked. Each
+  found in collision is deleted and Dijkstra repeated until the path is fully checked. When
+  a deleted edge was the tree edge of its target, the target's other pending in-edges are
+  checked in the same round: near an obstacle they mostly collide too, and deleting them one
+  search at a time repaired the same subtree of tens of thousands of nodes 17-23 times per
+  scheduled run (the canister at 100,000 samples; 3-6 times with them). Every search still
+  returns a shortest free path (same costs; among equal-cost paths another may be kept). Each
   segment is checked at most once. Nodes never depend on connection edges, so the roadmap
   and every anytime cost equal the eager version's (``lazy=False``; tested on the planar
   problem and the robot), with 10-20 times fewer segments checked. Edge *costs* are still
@@ -130,7 +135,7 @@ Choices the paper leaves open (and what this module does)
   (:mod:`dgmp.fastpath`): the edges added since the last search lower them, an edge found in
   collision resets the subtree that hung from it. The result is a Dijkstra's over the current
   roadmap (:meth:`Roadmap.shortest_path_dijkstra`, scipy's, is the tests' reference) at a
-  fraction of the cost: lazy validation searches about five times per scheduled run.
+  fraction of the cost: lazy validation searches several times per scheduled run.
 * **Nearest-neighbour structure**: a Bentley–Saxe forest of k-d trees (doubling sizes, rebuilt
   by merging) plus a brute-force buffer of the latest nodes, one for the global graph and one
   per component, queried by compiled code (:mod:`dgmp.fastknn`: all trees with one heap).
@@ -1284,6 +1289,11 @@ class Roadmap:
             free, blocked = self._validate(e[pending])
             if free.all():
                 return cost, path
+            cut = dst[blocked][self._pred[dst[blocked]] == blocked]  # nodes losing their tree edge
+            near = self._in.row_edges(cut)
+            near = near[(self._state.data[near] & _STATUS) == PENDING]
+            if near.size:  # their other pending in-edges, likely blocked too, in the same repair
+                blocked = np.concatenate([blocked, self._validate(near)[1]])
             fastpath.block(blocked, src, dst, self._out, self._in, self._dist[:self.n],
                            self._pred[:self.n])
 

@@ -652,3 +652,30 @@ def test_partial_edge_terms_are_a_subset_ending_at_x2():
         e = 0 if k < 16 else 1
         full = np.flatnonzero((tt == slot) & (np.arange(len(tt)) >= off[e]))[0]
         assert np.array_equal(Ps[k], P[full])
+
+
+def test_lazy_validation_checks_the_other_pending_in_edges_of_a_node_cut_off_in_one_round():
+    """When a blocked edge cuts a node off the shortest-path tree, the node's other pending
+    in-edges are checked in the same round: the detours through the wall are deleted at once,
+    in fewer searches than one blocked edge per round, with the reference's path and cost."""
+    from dgmp.mcrrm import BLOCKED, FREE, Roadmap
+    wall = np.array([[0.45, 0.2], [0.55, 0.2], [0.55, 0.8], [0.45, 0.8]])
+    p = planar_problem(obstacles=[wall], T=20, height=0.0)
+    runs = {}
+    for name in ("kept", "reference"):
+        rm = Roadmap(p, d_max=1.0, radius=1.0, k_factor=None, lazy=True)
+        ends = rm.add_nodes(p.guide[[0, -1]], np.array([0, p.T - 1]), -1)
+        rm.connect(ends)                              # start -> goal straight, through the wall
+        near = rm.add_nodes(np.array([[0.40, 0.5], [0.40, 0.45], [0.42, 0.55]]), [5, 6, 7], -1)
+        rm.connect(near)                              # just before the wall: through it to the goal
+        around = rm.add_nodes(np.array([[0.5, 0.95]]), [10], -1)
+        rm.connect(around)                            # over the wall
+        search = rm.shortest_path if name == "kept" else rm.shortest_path_dijkstra
+        runs[name] = (*search(int(ends[0]), int(ends[1])), rm)
+    (cost, path, rm), (ref_cost, ref_path, ref) = runs["kept"], runs["reference"]
+    assert np.isfinite(cost) and cost == pytest.approx(ref_cost, rel=1e-12)
+    assert np.array_equal(path, ref_path) and 5 in path
+    src, dst, status = rm._src.view(), rm._dst.view(), rm.status
+    assert np.all(status[np.isin(src, [0, 2, 3, 4]) & (dst == 1)] == BLOCKED)
+    assert np.all(status[(src == 5) & (dst == 1)] == FREE)
+    assert rm.stats.dijkstra_runs < ref.stats.dijkstra_runs
