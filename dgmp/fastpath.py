@@ -2,7 +2,7 @@
 
 The anytime planners ask for the shortest path from the start at every scheduled Dijkstra run,
 and lazy validation asks again after each edge of a candidate path is found in collision
-(about five searches per run). Between two searches the graph changes little, so instead of
+(a few searches per run). Between two searches the graph changes little, so instead of
 a Dijkstra over the whole roadmap each time (scipy's, ~13 ms at 30,000 nodes and a million
 edges) the distances of the last search are repaired:
 
