@@ -1,17 +1,20 @@
-"""Compiled k-d trees for the planners' neighbour queries (:class:`dgmp.mcrrm.NeighbourIndex`).
+"""A compiled k-d tree for the planners' neighbour queries (:class:`dgmp.mcrrm.NeighbourIndex`).
 
-A roadmap's nodes arrive in batches, so they are held in a Bentley–Saxe forest: trees of
-doubling sizes, each built once, merged with its successors when they are no larger. With one
-``scipy.spatial.cKDTree`` per tree, a k-nearest query walks every tree from scratch and gathers
-k candidates from each, so the small trees cost nearly as much as the large one. Here a query
-walks the trees largest first with one bounded max-heap of the k best (squared distance, label)
-pairs: after the largest tree the k-th distance is nearly final and prunes most of the others.
+A roadmap's nodes arrive in batches, so the tree grows by insertion: a new point walks down
+from the root, widening the bounding box of every node it passes, into the leaf its split
+values lead to; a full leaf splits at the median of its longest side. No node is ever
+rebuilt. A query walks the one tree with a bounded max-heap of the k best (squared distance,
+label) pairs, nearer child first, pruning every node whose box lies beyond the k-th distance
+(or the radius). The boxes are the exact bounding boxes of the points below a node, so the
+result does not depend on where the split values route a point, only the speed does.
 
-Storage is flat: the trees occupy consecutive ranges of one point array and one node array in
-the order they were built, so a merge, which always takes the newest trees, rebuilds a suffix
-(:func:`build`). A node is a range of points, its children (consecutive, -1 for a leaf) and the
-bounding box of its points; an inner node splits its points at the median of the box's longest
-side.
+(The index was a Bentley–Saxe forest of static trees of doubling sizes until 2026-12: a
+query walked all of them, about six at 200,000 points, and a nearest-node query far from a
+component's nodes scanned ten times the leaves of one tree.)
+
+Storage is flat: per node its first child (-1 for a leaf; the second child follows it), the
+split dimension and value, the box, and for a leaf its bucket and point count; points live in
+buckets of ``cap`` rows. :class:`KDTree` holds the arrays and grows them.
 
 Ties are broken by label: a query returns the k smallest (distance, label) pairs, sorted.
 """
@@ -22,84 +25,160 @@ import numpy as np
 from numba import njit, prange
 
 LEAF = 32
-"""Most points of a leaf."""
+"""Most points of a leaf (a bucket's rows)."""
 
 _BLOCK = 16
 """Queries per block of :func:`query` on one thread."""
 
 
-def node_capacity(n: int, leaf: int = LEAF) -> int:
-    """Most nodes :func:`build` writes for n points (leaves hold at least ceil(leaf / 2))."""
-    return 4 * n // leaf + 3
-
-
 @njit(cache=True, nogil=True)
-def build(pts, ids, start, end, nodes, box, node0, leaf):  # pragma: no cover (compiled)
-    """Build a k-d tree over ``pts[start:end]`` in place, its nodes from ``node0`` on.
-
-    Parameters
-    ----------
-    pts : ndarray, shape (cap, D)
-        Points; rows ``start:end`` are reordered (with ``ids``).
-    ids : ndarray of int64, shape (cap,)
-        Labels.
-    start, end : int
-    nodes : ndarray of int64, shape (capN, 3)
-        Written: per node the first and end point and the first child (-1 for a leaf; the
-        second child follows it).
-    box : ndarray, shape (capN, 2, D)
-        Written: per node the lower and upper corner of its points' bounding box.
-    node0 : int
-        The root's index.
-    leaf : int
-        Most points of a leaf.
-
-    Returns
-    -------
-    int
-        One past the last node written (at most ``node0 + node_capacity(end - start)``).
-    """
-    D = pts.shape[1]
-    stack = np.empty(128, dtype=np.int64)
-    nodes[node0, 0], nodes[node0, 1], nodes[node0, 2] = start, end, -1
-    stack[0] = node0
-    sp, nxt = 1, node0 + 1
-    while sp > 0:
-        sp -= 1
-        nd = stack[sp]
-        s, e = nodes[nd, 0], nodes[nd, 1]
-        for d in range(D):
-            lo, hi = pts[s, d], pts[s, d]
-            for i in range(s + 1, e):
-                v = pts[i, d]
-                if v < lo:
-                    lo = v
-                if v > hi:
-                    hi = v
-            box[nd, 0, d], box[nd, 1, d] = lo, hi
-        if e - s <= leaf:
+def _insert(X, ids, child, sdim, sval, box, bucket, count, bpts, bids, meta):  # pragma: no cover (compiled)
+    """Insert the points X (M, D) with labels ids (M,); ``meta`` = [nodes, buckets] in use,
+    updated. The arrays must hold room for 2 M more nodes and M more buckets."""
+    D = X.shape[1]
+    cap = bpts.shape[1]
+    P = np.empty((cap + 1, D))
+    L = np.empty(cap + 1, dtype=np.int64)
+    for i in range(X.shape[0]):
+        x = X[i]
+        if meta[0] == 0:                      # the first point: a root leaf
+            child[0], bucket[0], count[0] = -1, 0, 0
+            for d in range(D):
+                box[0, 0, d] = x[d]
+                box[0, 1, d] = x[d]
+            meta[0], meta[1] = 1, 1
+        nd = 0
+        while True:                           # down to a leaf, widening the boxes
+            for d in range(D):
+                if x[d] < box[nd, 0, d]:
+                    box[nd, 0, d] = x[d]
+                if x[d] > box[nd, 1, d]:
+                    box[nd, 1, d] = x[d]
+            c = child[nd]
+            if c < 0:
+                break
+            nd = c if x[sdim[nd]] < sval[nd] else c + 1
+        b, k = bucket[nd], count[nd]
+        if k < cap:
+            for d in range(D):
+                bpts[b, k, d] = x[d]
+            bids[b, k] = ids[i]
+            count[nd] = k + 1
             continue
+        for j in range(cap):                  # a full leaf: split its points and x in two
+            for d in range(D):
+                P[j, d] = bpts[b, j, d]
+            L[j] = bids[b, j]
+        for d in range(D):
+            P[cap, d] = x[d]
+        L[cap] = ids[i]
         dim, spread = 0, -1.0
         for d in range(D):
             w = box[nd, 1, d] - box[nd, 0, d]
             if w > spread:
                 dim, spread = d, w
-        if spread <= 0.0:                     # all points equal: one leaf
-            continue
-        order = np.argsort(pts[s:e, dim], kind="mergesort")
-        block = pts[s:e].copy()
-        labels = ids[s:e].copy()
-        for i in range(e - s):
-            pts[s + i] = block[order[i]]
-            ids[s + i] = labels[order[i]]
-        mid = s + (e - s) // 2
-        nodes[nd, 2] = nxt
-        nodes[nxt, 0], nodes[nxt, 1], nodes[nxt, 2] = s, mid, -1
-        nodes[nxt + 1, 0], nodes[nxt + 1, 1], nodes[nxt + 1, 2] = mid, e, -1
-        stack[sp], stack[sp + 1] = nxt + 1, nxt
-        sp += 2
-        nxt += 2
-    return nxt
+        v = np.sort(P[:, dim])
+        val = v[(cap + 1) // 2]               # points below go left, the rest right
+        if v[0] == val:                       # the lower half all equal: split just above
+            val = np.nextafter(val, np.inf)
+        nl = 0
+        for j in range(cap + 1):
+            nl += P[j, dim] < val
+        if nl == 0 or nl == cap + 1:          # all equal along dim (duplicates): by position
+            nl = (cap + 1) // 2
+            left = np.arange(cap + 1) < nl
+        else:
+            left = P[:, dim] < val
+        c = meta[0]
+        meta[0] += 2
+        child[nd], sdim[nd], sval[nd] = c, dim, val
+        nb = meta[1]
+        meta[1] += 1
+        for h in range(2):
+            leaf = c + h
+            bb = b if h == 0 else nb
+            child[leaf], bucket[leaf] = -1, bb
+            n = 0
+            for j in range(cap + 1):
+                if left[j] == (h == 0):
+                    for d in range(D):
+                        bpts[bb, n, d] = P[j, d]
+                    bids[bb, n] = L[j]
+                    if n == 0:
+                        for d in range(D):
+                            box[leaf, 0, d] = P[j, d]
+                            box[leaf, 1, d] = P[j, d]
+                    else:
+                        for d in range(D):
+                            if P[j, d] < box[leaf, 0, d]:
+                                box[leaf, 0, d] = P[j, d]
+                            if P[j, d] > box[leaf, 1, d]:
+                                box[leaf, 1, d] = P[j, d]
+                    n += 1
+            count[leaf] = n
+
+
+class KDTree:
+    """A k-d tree that grows by insertion (module docstring).
+
+    Parameters
+    ----------
+    dim : int
+        Dimension D of the points.
+    leaf : int
+        Most points of a leaf (at least 2).
+    """
+
+    def __init__(self, dim: int, leaf: int = LEAF):
+        if leaf < 2:
+            raise ValueError(f"leaf: expected at least 2 points, got {leaf}")
+        self.dim = dim
+        self.n = 0
+        self.meta = np.zeros(2, dtype=np.int64)   # nodes, buckets in use
+        self._alloc(16, 8, leaf)
+
+    def _alloc(self, nodes: int, buckets: int, leaf: int) -> None:
+        """Arrays for ``nodes`` nodes and ``buckets`` buckets, the used part copied."""
+        nn, nb = self.meta
+        old = getattr(self, "child", None)
+        new = {"child": np.empty(nodes, dtype=np.int64), "sdim": np.empty(nodes, dtype=np.int64),
+               "sval": np.empty(nodes), "box": np.empty((nodes, 2, self.dim)),
+               "bucket": np.empty(nodes, dtype=np.int64), "count": np.empty(nodes, dtype=np.int64),
+               "bpts": np.empty((buckets, leaf, self.dim)),
+               "bids": np.empty((buckets, leaf), dtype=np.int64)}
+        for name, a in new.items():
+            if old is not None:
+                used = nb if name in ("bpts", "bids") else nn
+                a[:used] = getattr(self, name)[:used]
+            setattr(self, name, a)
+
+    @property
+    def leaves(self) -> int:
+        """Number of leaves."""
+        return int(self.meta[1])
+
+    def add(self, X: np.ndarray, ids: np.ndarray) -> None:
+        """Insert points X (M, D) with integer labels ids (M,)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        if X.ndim != 2 or X.shape[1] != self.dim or len(ids) != len(X):
+            raise ValueError(f"add: expected X (M, {self.dim}) and ids (M,), got {X.shape} "
+                             f"and {ids.shape}")
+        M = len(X)
+        if M == 0:
+            return
+        nn, nb = (int(v) for v in self.meta)
+        if nn + 2 * M + 1 > len(self.child) or nb + M + 1 > len(self.bpts):
+            self._alloc(max(nn + 2 * M + 1, 2 * len(self.child)),
+                        max(nb + M + 1, 2 * len(self.bpts)), self.bpts.shape[1])
+        _insert(X, ids, self.child, self.sdim, self.sval, self.box, self.bucket, self.count,
+                self.bpts, self.bids, self.meta)
+        self.n += M
+
+    def query(self, Q: np.ndarray, k: int, radius: float = np.inf):
+        """:func:`query` over this tree (Q (M, D), 1 <= k <= n)."""
+        return query(Q, k, float(radius), self.child, self.box, self.bucket, self.count,
+                     self.bpts, self.bids)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -154,36 +233,19 @@ def _push(hd, hi, cnt, k, d2, lab):  # pragma: no cover (compiled)
     return cnt + 1
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _scan(q, X, labels, i0, i1, hd, hi, cnt, k, r2):  # pragma: no cover (compiled)
-    """Offer the points X[i0:i1] within squared radius r2 to the heap; return its count."""
-    for i in range(i0, i1):
-        d2 = 0.0
-        for d in range(q.shape[0]):
-            w = q[d] - X[i, d]
-            d2 += w * w
-        if d2 <= (r2 if cnt < k else hd[0]):
-            cnt = _push(hd, hi, cnt, k, d2, labels[i])
-    return cnt
-
-
 @njit(cache=True, nogil=True, parallel=True)
-def query(Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_id, nbuf):  # pragma: no cover (compiled)
-    """The k nearest points within ``radius`` of each query point, over a forest and a buffer.
+def query(Q, k, radius, child, box, bucket, count, bpts, bids):  # pragma: no cover (compiled)
+    """The k nearest points within ``radius`` of each query point (a :class:`KDTree`).
 
     Parameters
     ----------
     Q : ndarray, shape (M, D)
     k : int
-        At least 1.
+        At least 1, at most the number of points.
     radius : float
         Points farther than it are left out (``inf``: none).
-    pts, ids, nodes, box
-        The forest (:func:`build`).
-    roots : ndarray of int64, shape (n_trees,)
-        The trees' root nodes, largest tree first.
-    buf_x : ndarray, shape (>= nbuf, D); buf_id : ndarray of int64; nbuf : int
-        Points not in a tree, checked one by one.
+    child, box, bucket, count, bpts, bids
+        The tree's arrays (:class:`KDTree`), not empty.
 
     Returns
     -------
@@ -197,42 +259,50 @@ def query(Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_id, nbuf):  # pr
     lab = np.full((M, k), -1, dtype=np.int64)
     nblk = (M + _BLOCK - 1) // _BLOCK
     for b in prange(nblk):                    # blocks of queries on numba's threads
-        _query_block(b * _BLOCK, min(M, (b + 1) * _BLOCK), Q, k, radius, pts, ids, nodes, box,
-                     roots, buf_x, buf_id, nbuf, dist, lab)
+        _query_block(b * _BLOCK, min(M, (b + 1) * _BLOCK), Q, k, radius, child, box, bucket,
+                     count, bpts, bids, dist, lab)
     return dist, lab
 
 
 @njit(cache=True, nogil=True)
-def _query_block(m0, m1, Q, k, radius, pts, ids, nodes, box, roots, buf_x, buf_id, nbuf,
-                 dist, lab):  # pragma: no cover (compiled)
+def _query_block(m0, m1, Q, k, radius, child, box, bucket, count, bpts, bids, dist, lab):  # pragma: no cover (compiled)
     """:func:`query` for queries m0 .. m1 - 1, into dist and lab."""
     hd = np.empty(k)
     hi = np.empty(k, dtype=np.int64)
-    stack = np.empty(256, dtype=np.int64)     # nodes to visit, with their box distances
-    sd2 = np.empty(256)
+    stack = np.empty(512, dtype=np.int64)     # nodes to visit, with their box distances
+    sd2 = np.empty(512)
     r2 = radius * radius
+    D = Q.shape[1]
     for m in range(m0, m1):
         q = Q[m]
         cnt = 0
-        for t in range(roots.shape[0]):
-            stack[0], sd2[0] = roots[t], _box_d2(q, box, roots[t])
-            sp = 1
-            while sp > 0:
-                sp -= 1
-                nd = stack[sp]
-                if sd2[sp] > (r2 if cnt < k else hd[0]):
-                    continue
-                c = nodes[nd, 2]
-                if c < 0:
-                    cnt = _scan(q, pts, ids, nodes[nd, 0], nodes[nd, 1], hd, hi, cnt, k, r2)
-                    continue
-                da, db = _box_d2(q, box, c), _box_d2(q, box, c + 1)
-                if da <= db:                  # the nearer child first
-                    stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c + 1, db, c, da
-                else:
-                    stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c, da, c + 1, db
-                sp += 2
-        cnt = _scan(q, buf_x, buf_id, 0, nbuf, hd, hi, cnt, k, r2)
+        stack[0], sd2[0] = 0, _box_d2(q, box, 0)
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            nd = stack[sp]
+            if sd2[sp] > (r2 if cnt < k else hd[0]):
+                continue
+            c = child[nd]
+            if c < 0:                         # a leaf: offer its points
+                b = bucket[nd]
+                for j in range(count[nd]):
+                    d2 = 0.0
+                    for d in range(D):
+                        w = q[d] - bpts[b, j, d]
+                        d2 += w * w
+                    if d2 <= (r2 if cnt < k else hd[0]):
+                        cnt = _push(hd, hi, cnt, k, d2, bids[b, j])
+                continue
+            if sp + 2 > stack.shape[0]:       # a deep tree: more room
+                stack = np.concatenate((stack, np.empty_like(stack)))
+                sd2 = np.concatenate((sd2, np.empty_like(sd2)))
+            da, db = _box_d2(q, box, c), _box_d2(q, box, c + 1)
+            if da <= db:                      # the nearer child first
+                stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c + 1, db, c, da
+            else:
+                stack[sp], sd2[sp], stack[sp + 1], sd2[sp + 1] = c, da, c + 1, db
+            sp += 2
         for j in range(cnt - 1, -1, -1):      # pop the heap: largest last
             dist[m, j], lab[m, j] = np.sqrt(hd[0]), hi[0]
             _sift_down(hd, hi, j, hd[j], hi[j])  # the last entry replaces the root

@@ -136,9 +136,9 @@ Choices the paper leaves open (and what this module does)
   collision resets the subtree that hung from it. The result is a Dijkstra's over the current
   roadmap (:meth:`Roadmap.shortest_path_dijkstra`, scipy's, is the tests' reference) at a
   fraction of the cost: lazy validation searches several times per scheduled run.
-* **Nearest-neighbour structure**: a Bentley–Saxe forest of k-d trees (doubling sizes, rebuilt
-  by merging) plus a brute-force buffer of the latest nodes, one for the global graph and one
-  per component, queried by compiled code (:mod:`dgmp.fastknn`: all trees with one heap).
+* **Nearest-neighbour structure**: a k-d tree that grows by insertion (full leaves split,
+  nothing is rebuilt), one for the global graph and one per component, queried by compiled
+  code (:mod:`dgmp.fastknn`).
 
 References
 ----------
@@ -697,66 +697,30 @@ class GrowingArray:
 class NeighbourIndex:
     """Nearest and k-nearest-within-radius queries over a growing point set.
 
-    A Bentley–Saxe forest of k-d trees of doubling sizes (a new tree is merged with its
-    predecessors while they are no larger) plus a brute-force buffer of at most ``leaf`` of the
-    latest points, queried by the compiled walk of :mod:`dgmp.fastknn` (all trees with one
-    heap of the k best). Insertion costs O(log² n) amortised.
+    A k-d tree that grows by insertion (:class:`dgmp.fastknn.KDTree`: new points go down to a
+    leaf, a full leaf splits, nothing is rebuilt), queried by compiled code with one heap of
+    the k best. Insertion costs O(depth) per point.
 
     Parameters
     ----------
     dim : int
         Dimension D of the points.
     leaf : int
-        Size of the brute-force buffer.
+        Most points of a leaf of the tree.
     """
 
-    def __init__(self, dim: int, leaf: int = 128):
+    def __init__(self, dim: int, leaf: int = fastknn.LEAF):
         self.dim = dim
-        self.leaf = leaf
-        self.pts = np.empty((2 * leaf, dim))
-        self.ids = np.empty(2 * leaf, dtype=np.int64)
-        self.nodes = np.empty((fastknn.node_capacity(2 * leaf), 3), dtype=np.int64)
-        self.box = np.empty((len(self.nodes), 2, dim))
-        # per tree: first point, end point, root node, end node; largest (oldest) first
-        self.trees: list[tuple[int, int, int, int]] = []
-        self.roots = np.zeros(0, dtype=np.int64)
-        self.buf_x = np.empty((leaf, dim))
-        self.buf_id = np.empty(leaf, dtype=np.int64)
-        self.nbuf = 0
-        self.n = 0
+        self.tree = fastknn.KDTree(dim, leaf)
+
+    @property
+    def n(self) -> int:
+        """Number of points."""
+        return self.tree.n
 
     def add(self, X: np.ndarray, ids: np.ndarray) -> None:
         """Insert points X (k, D) with integer labels ids (k,)."""
-        i = 0
-        while i < len(X):
-            take = min(self.leaf - self.nbuf, len(X) - i)
-            self.buf_x[self.nbuf:self.nbuf + take] = X[i:i + take]
-            self.buf_id[self.nbuf:self.nbuf + take] = ids[i:i + take]
-            self.nbuf += take
-            i += take
-            if self.nbuf == self.leaf:
-                self._flush()
-        self.n += len(X)
-
-    def _flush(self) -> None:
-        """Merge the buffer with the newest trees no larger than the result into one tree."""
-        p_end = self.trees[-1][1] if self.trees else 0
-        n_end = self.trees[-1][3] if self.trees else 0
-        p0, n0, size = p_end, n_end, self.nbuf
-        while self.trees and self.trees[-1][1] - self.trees[-1][0] <= size:
-            tp0, tp1, tn0, _ = self.trees.pop()
-            size += tp1 - tp0
-            p0, n0 = tp0, tn0
-        self.pts, self.ids = _fit(self.pts, p_end + self.nbuf), _fit(self.ids, p_end + self.nbuf)
-        self.pts[p_end:p_end + self.nbuf] = self.buf_x[:self.nbuf]
-        self.ids[p_end:p_end + self.nbuf] = self.buf_id[:self.nbuf]
-        self.nbuf = 0
-        need = n0 + fastknn.node_capacity(size)
-        self.nodes, self.box = _fit(self.nodes, need), _fit(self.box, need)
-        n1 = fastknn.build(self.pts, self.ids, p0, p0 + size, self.nodes, self.box, n0,
-                           fastknn.LEAF)
-        self.trees.append((p0, p0 + size, n0, int(n1)))
-        self.roots = np.array([t[2] for t in self.trees], dtype=np.int64)
+        self.tree.add(X, ids)
 
     def query(self, Q: np.ndarray, k: int, radius: float = np.inf):
         """The at most k nearest points within ``radius`` of each query point.
@@ -783,8 +747,7 @@ class NeighbourIndex:
         kk = min(int(k), self.n)
         if kk == 0:
             return np.full((len(Q), 0), np.inf), np.full((len(Q), 0), -1, dtype=np.int64)
-        return fastknn.query(Q, kk, float(radius), self.pts, self.ids, self.nodes, self.box,
-                             self.roots, self.buf_x, self.buf_id, self.nbuf)
+        return self.tree.query(Q, kk, radius)
 
     def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance (M,) and label (M,) of the nearest point to each of Q (M, D)."""

@@ -137,7 +137,7 @@ def test_mixture_samples_have_the_mixture_moments():
 
 
 def test_neighbour_index_matches_brute_force():
-    """The k-d-tree forest returns the k nearest within r, like a brute-force search."""
+    """The growing k-d tree returns the k nearest within r, like a brute-force search."""
     rng = np.random.default_rng(6)
     X = rng.uniform(0, 1, (3000, 3))
     index = NeighbourIndex(3, leaf=64)
@@ -155,7 +155,7 @@ def test_neighbour_index_matches_brute_force():
 
 
 def test_neighbour_index_rows_are_the_k_smallest_distance_label_pairs_sorted():
-    """With duplicate points (exact ties) in 6-D, over trees, merges and the buffer, each row is
+    """With duplicate points (exact ties) in 6-D, over many leaf splits, each row is
     the k smallest (squared distance, label) pairs within r, ascending; fewer points than k give
     k' = n columns; an empty index gives none; k < 1 is refused."""
     rng = np.random.default_rng(7)
@@ -166,7 +166,7 @@ def test_neighbour_index_rows_are_the_k_smallest_distance_label_pairs_sorted():
     assert index.query(X[:3], 5)[1].shape == (3, 0)
     for lo in range(0, 2500, 333):
         index.add(X[lo:lo + 333], ids[lo:lo + 333])
-    assert len(index.trees) > 1 and index.nbuf > 0
+    assert index.tree.leaves > 40              # leaves split, duplicates among them
     Q = np.vstack([X[:20], rng.normal(size=(20, 6))])
     for k, r in ((1, np.inf), (12, 1.2), (40, np.inf)):
         d, j = index.query(Q, k, r)
@@ -182,6 +182,50 @@ def test_neighbour_index_rows_are_the_k_smallest_distance_label_pairs_sorted():
     assert small.query(Q, 10)[1].shape == (len(Q), 3)
     with pytest.raises(ValueError, match="k"):
         index.query(Q, 0)
+
+
+def test_kd_tree_boxes_bound_their_points_through_splits_of_duplicates():
+    """fastknn.KDTree grown one batch at a time: every point sits in one leaf of at most
+    ``leaf`` points, every node's box is the bounding box of the points below it, also when
+    hundreds of copies of one point and points equal along one axis force splits by position;
+    queries then equal brute force."""
+    from dgmp.fastknn import KDTree
+    rng = np.random.default_rng(11)
+    X = np.vstack([rng.normal(size=(700, 4)), np.tile([0.5, -1.0, 2.0, 0.0], (300, 1)),
+                   np.column_stack([np.zeros(200), rng.normal(size=(200, 3))])])
+    X = X[rng.permutation(len(X))]
+    tree = KDTree(4, leaf=8)
+    for lo in range(0, len(X), 97):
+        tree.add(X[lo:lo + 97], np.arange(lo, min(lo + 97, len(X))))
+    assert tree.n == len(X)
+
+    def below(nd):
+        c = tree.child[nd]
+        if c < 0:
+            k = tree.count[nd]
+            assert 1 <= k <= 8
+            return list(tree.bids[tree.bucket[nd], :k])
+        return below(c) + below(c + 1)
+
+    def check(nd):
+        ids = below(nd)
+        np.testing.assert_array_equal(tree.box[nd, 0], X[ids].min(axis=0))
+        np.testing.assert_array_equal(tree.box[nd, 1], X[ids].max(axis=0))
+        if tree.child[nd] >= 0:
+            check(tree.child[nd])
+            check(tree.child[nd] + 1)
+        return ids
+
+    assert sorted(check(0)) == list(range(len(X)))
+    Q = np.vstack([X[:5], [[0.5, -1.0, 2.0, 0.0]], rng.normal(size=(10, 4))])
+    d, j = tree.query(Q, 20, 1.5)
+    for i, q in enumerate(Q):
+        d2 = sum((q[c] - X[:, c]) ** 2 for c in range(4))
+        order = np.lexsort((np.arange(len(X)), d2))
+        order = order[np.sqrt(d2[order]) <= 1.5][:20]
+        assert np.array_equal(j[i, :len(order)], order)
+    with pytest.raises(ValueError, match="leaf"):
+        KDTree(4, leaf=1)
 
 
 # --- planning ------------------------------------------------------------------------------
