@@ -102,11 +102,14 @@ Choices the paper leaves open (and what this module does)
   the new end first, then the segment), but the RRG connection edges are stored *pending*
   with their costs and checked only when a Dijkstra run returns a path through them; an edge
   found in collision is deleted and Dijkstra repeated until the path is fully checked. When
-  a deleted edge was the tree edge of its target, the target's other pending in-edges are
-  checked in the same round: near an obstacle they mostly collide too, and deleting them one
-  search at a time repaired the same subtree of tens of thousands of nodes 17-23 times per
-  scheduled run (the canister at 100,000 samples; 3-6 times with them). Every search still
-  returns a shortest free path (same costs; among equal-cost paths another may be kept). Each
+  a deleted edge was the tree edge of its target, the other pending edges into the target and
+  out of its parent are checked for the same repair, and so on from the tree edges among
+  those found in collision: near an obstacle they mostly collide too (often between copies of
+  one node: the components extend to the same sample), and deleting them one search at a time
+  repaired the same subtree of tens of thousands of nodes 17-23 times per scheduled run (the
+  canister at 100,000 samples; 1-3 times now, with 1% more segments checked). Every search
+  still returns a shortest free path (same costs; among equal-cost paths another may be kept,
+  so far always through the same configurations). Each
   segment is checked at most once. Nodes never depend on connection edges, so the roadmap
   and every anytime cost equal the eager version's (``lazy=False``; tested on the planar
   problem and the robot), with 10-20 times fewer segments checked. Edge *costs* are still
@@ -1252,11 +1255,16 @@ class Roadmap:
             free, blocked = self._validate(e[pending])
             if free.all():
                 return cost, path
-            cut = dst[blocked][self._pred[dst[blocked]] == blocked]  # nodes losing their tree edge
-            near = self._in.row_edges(cut)
-            near = near[(self._state.data[near] & _STATUS) == PENDING]
-            if near.size:  # their other pending in-edges, likely blocked too, in the same repair
-                blocked = np.concatenate([blocked, self._validate(near)[1]])
+            new = blocked
+            while new.size:  # tree edges blocked: the other pending edges into the cut nodes
+                # and out of their parents, likely blocked too (the same obstacle), are checked
+                # for the same repair, and so on from the tree edges among them
+                cut = new[self._pred[dst[new]] == new]
+                near = np.concatenate([self._in.row_edges(dst[cut]),
+                                       self._out.row_edges(src[cut])])
+                near = np.unique(near[(self._state.data[near] & _STATUS) == PENDING])
+                new = self._validate(near)[1] if near.size else near
+                blocked = np.concatenate([blocked, new])
             fastpath.block(blocked, src, dst, self._out, self._in, self._dist[:self.n],
                            self._pred[:self.n])
 

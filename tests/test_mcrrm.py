@@ -723,3 +723,30 @@ def test_lazy_validation_checks_the_other_pending_in_edges_of_a_node_cut_off_in_
     assert np.all(status[np.isin(src, [0, 2, 3, 4]) & (dst == 1)] == BLOCKED)
     assert np.all(status[(src == 5) & (dst == 1)] == FREE)
     assert rm.stats.dijkstra_runs < ref.stats.dijkstra_runs
+
+
+def test_lazy_validation_follows_blocked_tree_edges_across_duplicate_nodes_in_one_round():
+    """Three copies of a node before a wall and three behind it (MC-RRM's components extend to
+    the same sample): the nine edges between them cross the wall. The first search checks them
+    all, following each newly blocked tree edge to its target's in-edges and its parent's
+    out-edges, so the second search returns the free detour."""
+    from dgmp.mcrrm import BLOCKED, Roadmap
+    wall = np.array([[0.45, 0.0], [0.55, 0.0], [0.55, 0.75], [0.45, 0.75]])
+    p = planar_problem(obstacles=[wall], T=20, height=0.0)
+    rm = Roadmap(p, d_max=1.0, radius=0.31, k_factor=None, lazy=True)
+    ends = rm.add_nodes(p.guide[[0, -1]], np.array([0, p.T - 1]), -1)
+    before = rm.add_nodes(np.tile([0.35, 0.5], (3, 1)), [6, 6, 6], -1)
+    behind = rm.add_nodes(np.tile([0.65, 0.5], (3, 1)), [13, 13, 13], -1)
+    over = rm.add_nodes(np.array([[0.5, 0.97]]), [10], -1)
+    for ids in (ends, before, behind, over):
+        rm.connect(ids)
+    rm.add_pairs(ends[[0]].repeat(3), before)          # start -> copies, goal <- copies
+    rm.add_pairs(behind, ends[[1]].repeat(3))
+    rm.add_pairs(before[[0]], over, free=False)
+    rm.add_pairs(over, behind[[0]], free=False)
+    cost, path = rm.shortest_path(int(ends[0]), int(ends[1]))
+    assert np.isfinite(cost) and int(over[0]) in path
+    src, dst, status = rm._src.view(), rm._dst.view(), rm.status
+    across = np.isin(src, before) & np.isin(dst, behind)
+    assert across.sum() == 9 and np.all(status[across] == BLOCKED)
+    assert rm.stats.dijkstra_runs == 2
