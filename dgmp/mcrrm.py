@@ -926,8 +926,9 @@ class Roadmap:
         self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
         self._indptr = np.zeros(1, dtype=np.int32)
         self._graph_m = 0
-        # shortest paths kept between searches (dgmp.fastpath): out- and in-edge rows of the
-        # first _out.m edges, distances and tree edges from _sp_start over the first _sp_m edges
+        # shortest paths kept between searches (dgmp.fastpath): out-edge rows of the first
+        # _out.m edges (in-edge rows brought up to date when a search finds an edge blocked),
+        # distances and tree edges from _sp_start over the first _sp_m edges
         self._out = fastpath.Adjacency()
         self._in = fastpath.Adjacency()
         self._dist = np.zeros(0)
@@ -1207,8 +1208,7 @@ class Roadmap:
             self._pred[k:] = -1
         src, dst = self._src.view(), self._dst.view()
         w, state = self._w.view(), self._state.view()
-        self._out.extend(src, dst, w, state, n)
-        self._in.extend(dst, src, w, state, n)
+        self._out.extend(src, dst, w, state, n)  # the in-edge rows only when a repair needs them
         if start != self._sp_start:          # another start: from scratch
             self._dist[:] = np.inf
             self._pred[:] = -1
@@ -1255,6 +1255,7 @@ class Roadmap:
             free, blocked = self._validate(e[pending])
             if free.all():
                 return cost, path
+            self._in.extend(dst, src, self._w.view(), self._state.view(), self.n)
             new = blocked
             while new.size:  # tree edges blocked: the other pending edges into the cut nodes
                 # and out of their parents, likely blocked too (the same obstacle), are checked
