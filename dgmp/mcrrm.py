@@ -923,9 +923,6 @@ class Roadmap:
         self.index = NeighbourIndex(D)
         self.stats = LazyStats()
         self.prune_limit = np.inf  # the best path cost so far (set by run_anytime)
-        self._order = np.zeros(0, dtype=np.int32)  # CSR entry -> edge id (see _graph)
-        self._indptr = np.zeros(1, dtype=np.int32)
-        self._graph_m = 0
         # shortest paths kept between searches (dgmp.fastpath): out-edge rows of the first
         # _out.m edges (in-edge rows brought up to date when a search finds an edge blocked),
         # distances and tree edges from _sp_start over the first _sp_m edges
@@ -1142,31 +1139,14 @@ class Roadmap:
         self.index.add(Xn, ids)
 
     def _graph(self) -> tuple[csr_matrix, np.ndarray]:
-        """CSR matrix of the edges (blocked ones at cost ``inf``) and the edge id of each entry.
-
-        The row order of the edges is kept between calls: the edges added since the last call
-        are sorted by source (a small stable sort) and inserted at the ends of their rows, so
-        nothing is sorted twice and no (m,) temporaries beyond the CSR arrays are needed.
-        """
+        """CSR matrix of the edges (blocked ones at cost ``inf``) and the edge id of each entry:
+        the kept out-edge rows (:class:`dgmp.fastpath.Adjacency`), brought up to date."""
         n, m = self.n, self.m
-        src = self._src.view()
-        itype = np.int32 if m < 2**31 - 1 else np.int64
-        m0 = self._graph_m
-        if m0 < m or len(self._indptr) != n + 1:
-            new_src = src[m0:m]
-            o = np.argsort(new_src, kind="stable")
-            ends = np.full(n, m0, dtype=np.int64)  # rows of nodes new since the last call
-            ends[:len(self._indptr) - 1] = self._indptr[1:]
-            self._order = np.insert(self._order.astype(itype, copy=False), ends[new_src[o]],
-                                    (o + m0).astype(itype))
-            counts = np.bincount(src, minlength=n)
-            self._indptr = np.zeros(n + 1, dtype=itype)
-            np.cumsum(counts, out=self._indptr[1:])
-            self._graph_m = m
-        order = self._order
-        G = csr_matrix((self._w.view()[order], self._dst.view()[order], self._indptr),
-                       shape=(n, n))
-        G.data[(self._state.view()[order] & _STATUS) == BLOCKED] = np.inf  # deleted
+        w, state = self._w.view(), self._state.view()
+        self._out.extend(self._src.view(), self._dst.view(), w, state, n)
+        order = self._out.eid[:m]
+        G = csr_matrix((w[order], self._out.end[:m], self._out.ptr), shape=(n, n))
+        G.data[(state[order] & _STATUS) == BLOCKED] = np.inf  # deleted
         return G, order
 
     def _path_entries(self, G: csr_matrix, path: np.ndarray) -> np.ndarray:
