@@ -31,6 +31,16 @@ _BLOCK = 16
 """Queries per block of :func:`query` on one thread."""
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _widen(box, nd, p):  # pragma: no cover (compiled)
+    """Widen node nd's box (lower, upper corner) to hold the point p (D,)."""
+    for d in range(p.shape[0]):
+        if p[d] < box[nd, 0, d]:
+            box[nd, 0, d] = p[d]
+        if p[d] > box[nd, 1, d]:
+            box[nd, 1, d] = p[d]
+
+
 @njit(cache=True, nogil=True)
 def _insert(X, ids, child, sdim, sval, box, bucket, count, bpts, bids, meta):  # pragma: no cover (compiled)
     """Insert the points X (M, D) with labels ids (M,); ``meta`` = [nodes, buckets] in use,
@@ -49,11 +59,7 @@ def _insert(X, ids, child, sdim, sval, box, bucket, count, bpts, bids, meta):  #
             meta[0], meta[1] = 1, 1
         nd = 0
         while True:                           # down to a leaf, widening the boxes
-            for d in range(D):
-                if x[d] < box[nd, 0, d]:
-                    box[nd, 0, d] = x[d]
-                if x[d] > box[nd, 1, d]:
-                    box[nd, 1, d] = x[d]
+            _widen(box, nd, x)
             c = child[nd]
             if c < 0:
                 break
@@ -98,22 +104,15 @@ def _insert(X, ids, child, sdim, sval, box, bucket, count, bpts, bids, meta):  #
             leaf = c + h
             bb = b if h == 0 else nb
             child[leaf], bucket[leaf] = -1, bb
+            box[leaf, 0, :] = np.inf
+            box[leaf, 1, :] = -np.inf
             n = 0
             for j in range(cap + 1):
                 if left[j] == (h == 0):
                     for d in range(D):
                         bpts[bb, n, d] = P[j, d]
                     bids[bb, n] = L[j]
-                    if n == 0:
-                        for d in range(D):
-                            box[leaf, 0, d] = P[j, d]
-                            box[leaf, 1, d] = P[j, d]
-                    else:
-                        for d in range(D):
-                            if P[j, d] < box[leaf, 0, d]:
-                                box[leaf, 0, d] = P[j, d]
-                            if P[j, d] > box[leaf, 1, d]:
-                                box[leaf, 1, d] = P[j, d]
+                    _widen(box, leaf, P[j])
                     n += 1
             count[leaf] = n
 
