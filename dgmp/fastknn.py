@@ -307,13 +307,22 @@ def _query_block(m0, m1, Q, k, radius, child, box, bucket, count, bpts, bids, di
             _sift_down(hd, hi, j, hd[j], hi[j])  # the last entry replaces the root
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _among(j, row):  # pragma: no cover (compiled)
+    """Whether label j is in row (P,) (a node's parents, -1 padded)."""
+    for p in range(row.shape[0]):
+        if row[p] == j:
+            return True
+    return False
+
+
 @njit(cache=True, nogil=True)
 def connection_pairs(d_old, j_old, Xn, ids, parents, r, k):  # pragma: no cover (compiled)
     """The RRG connections of a batch of new nodes (:meth:`dgmp.mcrrm.Roadmap.connect`).
 
     New node i is joined to its at most k[i] nearest candidates within r[i]: the indexed
     nodes of row i of a :func:`query` result and the earlier new nodes ids[:i], except its
-    parent; candidates at equal distance in that order (indexed first, then new ones).
+    parents; candidates at equal distance in that order (indexed first, then new ones).
 
     Parameters
     ----------
@@ -323,8 +332,8 @@ def connection_pairs(d_old, j_old, Xn, ids, parents, r, k):  # pragma: no cover 
         The new nodes.
     ids : ndarray of int64, shape (M,)
         Their labels.
-    parents : ndarray of int64, shape (M,)
-        Each node's parent (joined separately), -1 for none.
+    parents : ndarray of int64, shape (M, P)
+        Each node's parents (joined separately), -1 where it has fewer than P.
     r : ndarray, shape (M,); k : ndarray of int64, shape (M,)
         Radius and most neighbours per node.
 
@@ -347,11 +356,11 @@ def connection_pairs(d_old, j_old, Xn, ids, parents, r, k):  # pragma: no cover 
         nc = 0
         for c in range(K):
             jj = j_old[i, c]
-            if jj >= 0 and jj != parents[i] and d_old[i, c] <= r[i]:
+            if jj >= 0 and d_old[i, c] <= r[i] and not _among(jj, parents[i]):
                 cd[nc], cj[nc] = d_old[i, c], jj
                 nc += 1
         for c in range(i):
-            if ids[c] == parents[i]:
+            if _among(ids[c], parents[i]):
                 continue
             acc = 0.0
             for dd in range(D):

@@ -69,6 +69,19 @@ Choices the paper leaves open (and what this module does)
   a new node whose edge is not free is dropped; a zero-length step is skipped. The paper gives
   no d_max; the default is 5% of the diagonal of the joint-limit box (0.071 on the unit
   square), set it in joint units for the robot.
+* **Components that reach the same sample** (``share_nodes=True``, the default). A sample
+  within d_max of the nearest nodes of several components is where each of them would add its
+  new node; the paper does not say whether that is one node or several. We add one node, in
+  the node sets of all those components, with an extension edge to each of their nearest nodes
+  (likewise, two components extending from one shared node toward a farther sample share the
+  new node; with the time rule ``"parent"`` only nodes of the same slot are shared). One node
+  per component (``share_nodes=False``) makes exact copies that cost edges, neighbour queries
+  and searches: at 100,000 samples on the canister 238,057 nodes for 82,438 configurations
+  and 12.5 M edges, against 81,842 nodes and 3.6 M edges shared, which also found the cheaper
+  path (cost 15,665 against 20,235; the jar 517.7 against 523.9). With shared nodes one
+  k-nearest query of the global graph per sample gives every component's nearest node (the
+  first of its members among the k_n nearest, :func:`component_nearest`; exact) and the RRG
+  candidates of a node at the sample itself.
 * **Connection radius** (RRG, Karaman & Frazzoli 2011): each new node is joined to the nodes
   within r_n = min(γ (log n / n)^(1/D), d_max), γ = gamma_factor · 2 (1 + 1/D)^(1/D)
   (vol(joint box) / ζ_D)^(1/D), keeping at most the k_n = ceil(k_factor · e (1 + 1/D) log n)
@@ -104,10 +117,10 @@ Choices the paper leaves open (and what this module does)
   found in collision is deleted and Dijkstra repeated until the path is fully checked. When
   a deleted edge was the tree edge of its target, the other pending edges into the target and
   out of its parent are checked for the same repair, and so on from the tree edges among
-  those found in collision: near an obstacle they mostly collide too (often between copies of
-  one node: the components extend to the same sample), and deleting them one search at a time
-  repaired the same subtree of tens of thousands of nodes 17-23 times per scheduled run (the
-  canister at 100,000 samples; 1-3 times now, with 1% more segments checked). Every search
+  those found in collision: near an obstacle they mostly collide too (with
+  ``share_nodes=False`` often between copies of one node), and deleting them one search at a
+  time repaired the same subtree of tens of thousands of nodes 17-23 times per scheduled run
+  (the canister at 100,000 samples with copies; 1-3 times now, with 1% more segments checked). Every search
   still returns a shortest free path (same costs; among equal-cost paths another may be kept,
   so far always through the same configurations). Each
   segment is checked at most once. Nodes never depend on connection edges, so the roadmap
@@ -760,6 +773,43 @@ class NeighbourIndex:
         return d[:, 0], j[:, 0]
 
 
+def component_nearest(index: NeighbourIndex, member: np.ndarray, comps: list, Q: np.ndarray,
+                      k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest node of each component to each query point, through one query of the union.
+
+    The k nearest points of ``index`` (the union of the components' node sets) are fetched
+    once; a component's nearest point is the first of its members among them (the same point,
+    ties included, as its own index returns: both order by distance, then label). Only the
+    components with no member among the k are queried in their own index.
+
+    Parameters
+    ----------
+    index : NeighbourIndex
+        All the nodes, labelled 0..n-1.
+    member : ndarray of bool, shape (n, C)
+        ``member[i, c]``: node i is in component c.
+    comps : list of NeighbourIndex
+        The C components' indices (same labels).
+    Q : ndarray, shape (M, D)
+    k : int
+        Points fetched per query (at least 1).
+
+    Returns
+    -------
+    near : ndarray of int64, shape (M, C)
+        Label of each component's nearest node.
+    dist, labels : ndarray, shape (M, k')
+        The k' = min(k, n) nearest nodes of the union (:meth:`NeighbourIndex.query`).
+    """
+    dist, lab = index.query(Q, k)
+    mem = member[lab]                                             # (M, k', C)
+    near = np.take_along_axis(lab, mem.argmax(axis=1), axis=1)    # the first member of each
+    for c in np.flatnonzero(~mem.any(axis=1).all(axis=0)):
+        miss = ~mem[:, :, c].any(axis=1)                          # none among the k'
+        near[miss, c] = comps[c].nearest(Q[miss])[1]
+    return near, dist, lab
+
+
 def _fit(a: np.ndarray, n: int, used: int | None = None, growth: float = 1.5) -> np.ndarray:
     """``a`` if it holds n rows, else a larger copy of its first ``used`` rows (default all):
     ``max(n, growth len(a) + 1)`` rows, the rest uninitialised."""
@@ -818,7 +868,8 @@ class RoadmapSnapshot:
         Directed edges (source, target) not known to collide; a level edge appears in both
         directions.
     component : ndarray, shape (n,), int
-        Component C_i of each node, -1 for nodes not from a component.
+        Component C_i of each node (the first that reached it, when several share it), -1 for
+        nodes not from a component.
     sample_points : ndarray, shape (s, D)
         The raw samples drawn.
     pending : ndarray, shape (m,), bool
@@ -1100,25 +1151,43 @@ class Roadmap:
         self.stats.edges_pruned += int(np.count_nonzero(~keep))
         return keep
 
-    def connect(self, ids: np.ndarray, parents: np.ndarray | None = None) -> None:
+    def connect(self, ids: np.ndarray, parents: np.ndarray | None = None,
+                known: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         """Connect new nodes to the roadmap (RRG step) and insert them in the neighbour index.
 
         Each new node is joined to the at most k_n nearest nodes within r_n among the indexed
         nodes and the earlier nodes of ``ids``: eagerly when ``edge_free`` accepts the edge (one
-        call for all), or lazily (stored pending). ``parents[i]`` (or -1) is a node already
-        known to be joined to ``ids[i]`` by a free edge; that edge is added as free.
+        call for all), or lazily (stored pending). ``parents`` (M,) or (M, P), -1 padded: the
+        nodes already known to be joined to ``ids[i]`` by a free edge (the extension edges);
+        those edges are added as free and left out of the RRG candidates. ``known`` = (has (M,)
+        bool, dist (M, K'), labels (M, K')): for the nodes with ``has``, the nearest indexed
+        nodes as :meth:`NeighbourIndex.query` returns them with no radius and K' at least the
+        largest k_n of the batch (the index as it is now); the others are queried.
         """
         M = len(ids)
         if M == 0:
             return
         X = self.nodes
         Xn = X[ids]
+        par = (np.full((M, 1), -1, dtype=np.int64) if parents is None
+               else np.asarray(parents, dtype=np.int64).reshape(M, -1))
         r, k = self.connection_rule(ids + 1)  # the rule for the node count when each is added
-        d_old, j_old = self.index.query(Xn, int(k.max()), float(r.max()))
+        K = min(int(k.max()), self.index.n)  # the columns of a query for int(k.max())
+        if known is None:
+            d_old, j_old = self.index.query(Xn, int(k.max()), float(r.max()))
+        else:  # the same rows: the first K columns (those beyond r.max() are dropped below)
+            has, d_kn, j_kn = known
+            if d_kn.shape[1] < K:
+                raise ValueError(f"known: {d_kn.shape[1]} columns, the batch needs {K}")
+            d_old, j_old = np.empty((M, K)), np.empty((M, K), dtype=np.int64)
+            d_old[has], j_old[has] = d_kn[has, :K], j_kn[has, :K]
+            miss = ~has
+            if miss.any():
+                d_old[miss], j_old[miss] = self.index.query(Xn[miss], int(k.max()),
+                                                            float(r.max()))
         a, b = fastknn.connection_pairs(  # at most k_n within r_n, earlier new nodes included
             d_old, j_old, np.ascontiguousarray(Xn), ids.astype(np.int64),
-            np.full(M, -1, dtype=np.int64) if parents is None else parents.astype(np.int64),
-            r.astype(float), k.astype(np.int64))
+            np.ascontiguousarray(par), r.astype(float), k.astype(np.int64))
         if self.span_limit is not None:  # no connection jumps between passes of a loop
             s, t = self.span_arclength, self.times
             near = np.abs(s[t[a]] - s[t[b]]) <= self.span_limit
@@ -1133,9 +1202,10 @@ class Roadmap:
             self.stats.segments_blocked += int(np.count_nonzero(~free))
             self.add_pairs(a[free], b[free])
         if parents is not None:
-            has = np.flatnonzero(parents >= 0)
-            has = has[self.prune(ids[has], parents[has])]
-            self.add_pairs(ids[has], parents[has])
+            row, col = np.nonzero(par >= 0)   # node by node, its parents in order
+            pa, pb = ids[row], par[row, col]
+            keep = self.prune(pa, pb)
+            self.add_pairs(pa[keep], pb[keep])
         self.index.add(Xn, ids)
 
     def _graph(self) -> tuple[csr_matrix, np.ndarray]:
@@ -1316,7 +1386,8 @@ class Plan:
         Roadmap edges as node-index pairs (directed for MC-RRM and PRM; edges found in
         collision are left out).
     component : ndarray, shape (n,), int
-        Component C_i of each node, -1 for nodes not from a component.
+        Component C_i of each node (the first that reached it, when several share it), -1 for
+        nodes not from a component.
     sample_points : ndarray, shape (s, D)
         The raw samples drawn.
     path_nodes : ndarray, shape (p,), int
@@ -1401,6 +1472,10 @@ class MCRRMOptions:
         parent's slot (:func:`time_index_window`), for guiding paths with loops.
     time_window : float, optional
         Half-width of the ``"parent"`` window, arc length in joint units; default 2 d_max.
+    share_nodes : bool
+        A sample reached by several components becomes one node in all their node sets,
+        joined to each of their nearest nodes (default); False: one node per component, exact
+        copies of each other (see the module docstring).
     """
 
     d_max: float | None = None
@@ -1419,6 +1494,7 @@ class MCRRMOptions:
     lazy: bool = True
     time_rule: str = "nearest"
     time_window: float | None = None
+    share_nodes: bool = True
 
     def __post_init__(self):
         check_roadmap_options(self)
@@ -1685,35 +1761,79 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
     if o.time_rule == "parent":
         rm.span_limit, rm.span_arclength = window, arclength
 
+    # with shared nodes, one k-nearest query of the global graph per sample serves both the
+    # components' nearest nodes (component_nearest) and the RRG candidates of a new node at the
+    # sample itself (Roadmap.connect, ``known``)
+    fused = o.share_nodes and o.k_factor is not None
+    member = GrowingArray((n_comp,), bool)  # node i in the node set of C_c
+    member.append(labels[slots][:, None] == np.arange(n_comp))
+
     def grow(B: int) -> np.ndarray:
         S = stream.take(B)  # samples of the Gaussian mixture of the guide points (Sec. 3.2.1)
-        near = np.stack([c.nearest(S)[1] for c in comps], axis=1)  # (B, n_comp) nearest per C_i
+        if fused:  # k_n for the most nodes this batch can reach: Roadmap.connect's columns
+            kq = int(rm.connection_rule(rm.n + B * n_comp)[1])
+            near, dS, jS = component_nearest(rm.index, member.view(), comps, S, kq)
+        else:
+            near = np.stack([c.nearest(S)[1] for c in comps], axis=1)  # (B, n_comp) per C_i
         parent = near.reshape(-1)
         comp = np.tile(np.arange(n_comp), B)
-        target = np.repeat(S, n_comp, axis=0)
+        sample = np.repeat(np.arange(B), n_comp)
         Xp = rm.nodes[parent]
-        v = target - Xp
+        v = S[sample] - Xp
         dist = np.linalg.norm(v, axis=1)
         step = np.minimum(1.0, d_max / np.maximum(dist, 1e-300))  # extend by at most d_max
         Xnew = Xp + step[:, None] * v
         move = dist > 1e-12 * d_max
-        Xp, Xnew, parent, comp = Xp[move], Xnew[move], parent[move], comp[move]
+        Xp, Xnew, parent, comp, sample = Xp[move], Xnew[move], parent[move], comp[move], sample[move]
+        reach = step[move] >= 1.0
+        if o.share_nodes:  # one node per reached sample, one per (sample, parent) otherwise
+            Xnew[reach] = S[sample[reach]]
+            key = sample * (rm.n + 1) + np.where(reach, 0, parent + 1)
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        else:
+            first = inv = np.arange(len(Xnew))
         # extension edges decide whether a node exists: always checked at once, the new end
         # first (a colliding end spares the check of the segment)
-        ok = ~checked_in_collision(problem, Xnew)
+        ok = ~checked_in_collision(problem, Xnew[first])[inv]
         rm.stats.segments_checked += int(np.count_nonzero(ok))
         ok[ok] = checked_edge_free(problem, Xp[ok], Xnew[ok], ends_free=True)
-        Xnew, parent, comp = Xnew[ok], parent[ok], comp[ok]
+        Xnew, parent, comp, sample, reach = Xnew[ok], parent[ok], comp[ok], sample[ok], reach[ok]
         if o.time_rule == "parent":  # k(x) near the parent's slot (module docstring, loops)
             tnew = time_index_window(problem, Xnew, rm.times[parent], window, arclength)
+        if o.share_nodes:
+            key = key[ok]
+            if o.time_rule == "parent":  # a node per slot too: copies may differ in time
+                key = key * (problem.T + 1) + tnew
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+            order = np.argsort(first, kind="stable")  # nodes in the order of their first entry
+            rank = np.empty_like(order)
+            rank[order] = np.arange(len(order))
+            own, node_of = first[order], rank[inv]
         else:
-            tnew = time_index(problem, Xnew)  # k(x): nearest guide point (Sec. 3.2.2)
-        new = rm.add_nodes(Xnew, tnew, comp)
-        rm.connect(new, parent)  # joins C_i and the global graph, RRG edges to any C_j
+            own = node_of = np.arange(len(Xnew))
+        if o.time_rule != "parent":
+            tnew = np.zeros(len(Xnew), dtype=np.int64)
+            tnew[own] = time_index(problem, Xnew[own])  # k(x): nearest guide point (Sec. 3.2.2)
+        new = rm.add_nodes(Xnew[own], tnew[own], comp[own])
+        if o.share_nodes:  # each node's distinct parents, (M, P) padded with -1
+            pair = np.unique(np.stack([node_of, parent], axis=1), axis=0)
+            cnt = np.bincount(pair[:, 0], minlength=len(own))
+            pos = np.arange(len(pair)) - (np.cumsum(cnt) - cnt)[pair[:, 0]]
+            parents = np.full((len(own), int(cnt.max(initial=1))), -1, dtype=np.int64)
+            parents[pair[:, 0], pos] = pair[:, 1]
+        else:
+            parents = parent
+        rows = np.zeros((len(own), n_comp), dtype=bool)
+        rows[node_of, comp] = True
+        member.append(rows)
+        at = sample[own]
+        known = (reach[own], dS[at], jS[at]) if fused else None
+        rm.connect(new, parents, known)  # joins C_i and the global graph, RRG edges to any C_j
+        node = new[node_of]
         for c in range(n_comp):
             mine = comp == c
             if np.any(mine):
-                comps[c].add(Xnew[mine], new[mine])
+                comps[c].add(Xnew[mine], node[mine])
         return S
 
     def batch_size(samples: int) -> int:

@@ -5,9 +5,10 @@ import pytest
 from matplotlib.path import Path
 
 from dgmp.baselines import plan_mean
-from dgmp.mcrrm import (MCRRMOptions, NeighbourIndex, PlanningProblem, edge_cost, expand_path,
-                        guide_components, plan_mcrrm, sample_guide_mixture, time_index,
-                        trajectory_cost)
+from dgmp import mcrrm
+from dgmp.mcrrm import (MCRRMOptions, NeighbourIndex, PlanningProblem, component_nearest,
+                        edge_cost, expand_path, guide_components, plan_mcrrm,
+                        sample_guide_mixture, time_index, trajectory_cost)
 from dgmp.planar import (DEFAULT_OBSTACLE, WALL, grid_optimum, planar_problem,
                          points_in_polygons, segments_free)
 
@@ -300,6 +301,64 @@ def test_same_seed_same_plan_different_seed_different_roadmap(problem, plan_2k):
     assert np.array_equal(again.edges, plan_2k.edges)
     assert not np.array_equal(other.sample_points, plan_2k.sample_points)
     assert not np.array_equal(other.nodes, plan_2k.nodes)
+
+
+def test_component_nearest_equals_each_components_own_query():
+    """The nearest member of each component, found among the k nearest of the union (or in
+    the component's own index when none is), equals the component's own nearest-node query:
+    nodes in several components, exact duplicates, and components too sparse to appear."""
+    rng = np.random.default_rng(11)
+    X = np.round(rng.uniform(0, 1, (1500, 4)), 2)
+    X[1000:] = X[rng.integers(0, 1000, 500)]                  # duplicates: ties by label
+    member = rng.uniform(size=(1500, 4)) < [0.9, 0.5, 0.3, 0.004]
+    member[np.arange(1500), rng.integers(0, 4, 1500)] = True   # every node in some component
+    union = NeighbourIndex(4)
+    union.add(X, np.arange(1500))
+    comps = []
+    for c in range(4):
+        index = NeighbourIndex(4)
+        mine = np.flatnonzero(member[:, c])
+        index.add(X[mine], mine)
+        comps.append(index)
+    Q = np.vstack([X[:30], rng.uniform(0, 1, (30, 4))])
+    near, d, j = component_nearest(union, member, comps, Q, k=6)
+    for c in range(4):
+        assert np.array_equal(near[:, c], comps[c].nearest(Q)[1])
+    d_ref, j_ref = union.query(Q, 6)
+    assert np.array_equal(j, j_ref) and np.array_equal(d, d_ref)
+
+
+@pytest.mark.parametrize("which", ["planar", "ball"])
+def test_components_reaching_one_sample_share_one_node(which):
+    """With share_nodes (the default) the roadmap holds exactly the configurations of the
+    roadmap with one node per component, each once: the copies, and only they, are gone."""
+    p = planar_problem() if which == "planar" else ball_problem()
+    shared = plan_mcrrm(p, MCRRMOptions(max_samples=3000), rng=0)
+    copies = plan_mcrrm(p, MCRRMOptions(max_samples=3000, share_nodes=False), rng=0)
+    distinct = np.unique(copies.nodes, axis=0)
+    assert len(distinct) < 0.7 * len(copies.nodes)             # copies there are
+    assert np.array_equal(np.unique(shared.nodes, axis=0), distinct)
+    assert len(shared.nodes) == len(distinct)
+    assert shared.status == "solved" and densely_free(p, shared.q)
+
+
+def test_one_query_for_nearest_nodes_and_candidates_gives_the_roadmap_of_separate_queries(
+        problem, monkeypatch):
+    """The fused k-nearest query (components' nearest nodes and the RRG candidates of a node
+    at the sample) builds bitwise the roadmap that separate queries build."""
+    fused = plan_mcrrm(problem, MCRRMOptions(max_samples=2000), rng=0)
+
+    def separate(index, member, comps, Q, k):
+        return (np.stack([c.nearest(Q)[1] for c in comps], axis=1), *index.query(Q, k))
+
+    connect = mcrrm.Roadmap.connect
+    monkeypatch.setattr(mcrrm, "component_nearest", separate)
+    monkeypatch.setattr(mcrrm.Roadmap, "connect",
+                        lambda self, ids, parents=None, known=None: connect(self, ids, parents))
+    apart = plan_mcrrm(problem, MCRRMOptions(max_samples=2000), rng=0)
+    assert np.array_equal(apart.nodes, fused.nodes) and np.array_equal(apart.edges, fused.edges)
+    assert [h[:2] for h in apart.history] == [h[:2] for h in fused.history]
+    assert apart.cost == fused.cost
 
 
 def test_sequential_variant_also_solves(problem):
