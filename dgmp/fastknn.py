@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-LEAF = 32
+LEAF = 64
 """Most points of a leaf (a bucket's rows)."""
 
 _BLOCK = 16
