@@ -95,7 +95,12 @@ Choices the paper leaves open (and what this module does)
   still meet within a batch). The first 32 samples are strictly sequential, and
   ``batch_max=1`` gives the sequential algorithm throughout. The extension edges of one batch
   go to ``in_collision`` / ``edge_free`` in one call each (eager: all candidate edges too),
-  and the costs of all its new edges to ``cost`` in one call.
+  and the costs of all its new edges to ``cost`` in one call. So a batch adds at most about
+  1/32 of the nodes a roadmap already has. ``batch_max`` is 256 (64 until 2026-12; measured
+  with shared nodes): chapter 6's 27 cases had the same outcomes, their MC-RRM costs
+  changed by -2.2% to +0.2% (mean -0.07%) and took 10% less time; on the nominal scene with
+  the jar and the canister the costs at 1,000, 10,000 and 100,000 samples were the same to
+  four digits, in 16% less time at 100,000.
 * **Dijkstra schedule** (:func:`dijkstra_schedule`): every ``dijkstra_every`` samples up to
   10 · dijkstra_every, then ten times per decade at the R10 preferred numbers (1, 1.25, 1.6, 2,
   2.5, 3.15, 4, 5, 6.3, 8 × 10^k), so the cost is known exactly at 1k, 10k and 100k samples
@@ -1489,7 +1494,7 @@ class MCRRMOptions:
     converge_window: int | None = None
     converge_rtol: float = 1e-3
     converge_below: float | None = None
-    batch_max: int = 64
+    batch_max: int = 256
     snapshots: tuple = ()
     lazy: bool = True
     time_rule: str = "nearest"
