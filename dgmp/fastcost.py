@@ -239,29 +239,30 @@ def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _edge_block(lo, hi, X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j,
-                A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
-    """out[e] for the edges lo <= e < hi (see :func:`edge_sums`)."""
+def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, mean_j,
+                W_j, A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
+    """out[e] for the edges lo <= e < hi, from X1[i1[e]] to X2[i2[e]] (see :func:`edge_sums`)."""
     D = X1.shape[1]
     q = np.empty(D)
     r, c, s = np.empty(D), np.empty(D), np.empty(D)
     cd, sd = np.empty(D), np.empty(D)
     dk = np.empty(A.shape[1])
     for e in range(lo, hi):
+        a, b = i1[e], i2[e]
         dt = t2[e] - t1[e]
         n = dt if dt > 0 else 1
         acc = 0.0
         for j in range(1, n + 1):
             frac = j / dt if dt > 0 else 1.0
             for i in range(D):
-                q[i] = X1[e, i] + frac * (X2[e, i] - X1[e, i])
+                q[i] = X1[a, i] + frac * (X2[b, i] - X1[a, i])
             if j == 1 or n < 3:
                 for i in range(D):
                     c[i] = np.cos(q[i])
                     s[i] = np.sin(q[i])
                 if n >= 3:                    # the rotation by δ = (x2 - x1) / dt
                     for i in range(D):
-                        step = (X2[e, i] - X1[e, i]) / dt
+                        step = (X2[b, i] - X1[a, i]) / dt
                         cd[i] = np.cos(step)
                         sd[i] = np.sin(step)
             else:
@@ -275,8 +276,8 @@ def _edge_block(lo, hi, X1, X2, t1, t2, add, hand_points, joint, plane, origin, 
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g,
-              c_l):  # pragma: no cover (compiled)
+def edge_sums(X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j, A,
+              K_hat, g, c_l):  # pragma: no cover (compiled)
     """Σ (H + add) over the interpolated terms of many edges (the edge cost of Sec. 3.2.2).
 
     Edge e with t2 > t1 has the terms ``x1 + (j / (t2 - t1)) (x2 - x1)`` at slot t1 + j,
@@ -288,10 +289,12 @@ def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_
 
     Parameters
     ----------
-    X1, X2 : ndarray, shape (E, 6)
-        Edge sources and targets, radians.
+    X1, X2 : ndarray, shape (N1, 6), (N2, 6)
+        Configurations, radians.
+    i1, i2 : ndarray of int64, shape (E,)
+        Edge e runs from X1[i1[e]] to X2[i2[e]].
     t1, t2 : ndarray of int64, shape (E,)
-        Their slots, t2 >= t1.
+        Its slots, t2 >= t1.
     add : float
         Added to every term (the cost floor).
     hand_points, joint, ..., c_l
@@ -301,12 +304,12 @@ def edge_sums(X1, X2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_
     -------
     ndarray, shape (E,)
     """
-    E = X1.shape[0]
+    E = i1.shape[0]
     out = np.empty(E)
     blocks = max(1, min(64, E // 256))
     for b in prange(blocks):
-        _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, t1, t2, add, hand_points,
-                    joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, out)
+        _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, i1, i2, t1, t2, add,
+                    hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, out)
     return out
 
 

@@ -304,6 +304,51 @@ def block(edges, src, dst, out: Adjacency, into: Adjacency, dist, pred) -> int:
 
 
 @njit(cache=True, nogil=True)
+def directed_edges(a, b, t, status, twin_next, twin_prev):  # pragma: no cover (compiled)
+    """The directed edges of node pairs, forward in time (:meth:`dgmp.mcrrm.Roadmap.add_pairs`).
+
+    Pair (a[i], b[i]) gives a -> b when t[a] < t[b], b -> a when t[b] < t[a], and both, side by
+    side, when level (the first, from the earlier-listed end, flagged ``twin_next``, the second
+    ``twin_prev``).
+
+    Parameters
+    ----------
+    a, b : ndarray of int64, shape (P,)
+    t : ndarray of int64, shape (n,)
+        The nodes' slots.
+    status : int
+        The state of every edge (pending or free).
+    twin_next, twin_prev : int
+        State flags of a level pair's first and second direction.
+
+    Returns
+    -------
+    src, dst : ndarray of int32, shape (M,); state : ndarray of uint8, shape (M,)
+    """
+    P = a.shape[0]
+    M = 0
+    for i in range(P):
+        M += 2 if t[a[i]] == t[b[i]] else 1
+    src = np.empty(M, dtype=np.int32)
+    dst = np.empty(M, dtype=np.int32)
+    state = np.empty(M, dtype=np.uint8)
+    e = 0
+    for i in range(P):
+        u, v = a[i], b[i]
+        if t[u] > t[v]:
+            u, v = v, u
+        src[e], dst[e] = u, v
+        if t[u] == t[v]:
+            state[e] = status | twin_next
+            src[e + 1], dst[e + 1], state[e + 1] = v, u, status | twin_prev
+            e += 2
+        else:
+            state[e] = status
+            e += 1
+    return src, dst, state
+
+
+@njit(cache=True, nogil=True)
 def tree_edges(pred, src, start, goal):  # pragma: no cover (compiled)
     """The tree edges from ``start`` to ``goal`` (p,), in path order (goal reached)."""
     k = 0

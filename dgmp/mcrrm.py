@@ -207,9 +207,9 @@ class PlanningProblem:
         Symmetric positive semi-definite joint-space covariance at each slot (GMM sampling).
     cost : callable
         ``cost(Q, t) -> h``: Q (N, D), t (N,) int slot indices, h (N,) float, strictly positive.
-        The cost metric H(θ, t) of Sec. 3.1.2. If it has a method ``edge_sums(X1, X2, t1, t2)``
-        returning the edge costs (E,) or None, :func:`edge_cost` uses it (a compiled sum over
-        each edge's terms, :meth:`dgmp.model.CostMetric.edge_sums`).
+        The cost metric H(θ, t) of Sec. 3.1.2. If it has a method ``edge_sums(X1, X2, t1, t2,
+        src=None, dst=None)`` returning the edge costs (E,) or None, :func:`edge_cost` uses it
+        (a compiled sum over each edge's terms, :meth:`dgmp.model.CostMetric.edge_sums`).
     in_collision : callable
         ``in_collision(Q) -> (N,) bool``, True where a configuration collides.
     edge_free : callable
@@ -518,7 +518,8 @@ def _edge_terms(X1, X2, t1, t2, max_terms: int | None = None):
 
 
 def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
-              t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+              t1: np.ndarray, t2: np.ndarray, src: np.ndarray | None = None,
+              dst: np.ndarray | None = None) -> np.ndarray:
     """Edge cost H_e of many directed edges at once (Sec. 3.2.2).
 
     H_e(x1, x2) = Σ_{t=t1+1}^{t2} H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t), and H(x2, t1) when
@@ -531,6 +532,9 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
         Edge sources and targets.
     t1, t2 : ndarray, shape (M,), int
         Their time slots, t2 >= t1 (usually ``time_index`` of X1 and X2).
+    src, dst : ndarray of int, shape (M,), optional
+        Edge i runs from X1[src[i]] to X2[dst[i]] (X1, X2 then any number of rows, e.g. a
+        roadmap's nodes): a cost with ``edge_sums`` reads the rows in place.
 
     Returns
     -------
@@ -539,6 +543,21 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
     """
     X1 = np.asarray(X1, dtype=float).reshape(-1, problem.dim)
     X2 = np.asarray(X2, dtype=float).reshape(-1, problem.dim)
+    sums = getattr(problem.cost, "edge_sums", None)
+    if src is not None or dst is not None:
+        src = np.asarray(src, dtype=np.int64).reshape(-1)
+        dst = np.asarray(dst, dtype=np.int64).reshape(-1)
+        t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
+        t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
+        if not (len(src) == len(dst) == len(t1) == len(t2)):
+            raise ValueError(f"edge_cost: src, dst, t1, t2 have different lengths "
+                             f"{len(src)}, {len(dst)}, {len(t1)}, {len(t2)}")
+        w = None if sums is None or len(src) == 0 else sums(X1, X2, t1, t2, src=src, dst=dst)
+        if w is not None:
+            if np.any(t2 < t1):
+                raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
+            return _positive_costs(w, len(src), "edge sums of H(θ, t)")
+        X1, X2 = X1[src], X2[dst]
     t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
     t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
     if not (len(X1) == len(X2) == len(t1) == len(t2)):
@@ -548,7 +567,6 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
         raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
     if len(X1) == 0:
         return np.zeros(0)
-    sums = getattr(problem.cost, "edge_sums", None)
     w = None if sums is None else sums(X1, X2, t1, t2)  # compiled, without the terms stored
     if w is None:
         P, tt, offsets = _edge_terms(X1, X2, t1, t2)
@@ -1087,24 +1105,12 @@ class Roadmap:
         b = np.asarray(b, dtype=np.int64)
         if len(a) == 0:
             return
-        ta, tb = self.times[a], self.times[b]
-        fwd = ta <= tb
-        s = np.where(fwd, a, b)
-        d = np.where(fwd, b, a)
-        level = ta == tb
-        n_dir = 1 + level.astype(np.int64)
-        first = np.cumsum(n_dir) - n_dir  # position of each pair's first direction
-        M = int(n_dir.sum())
-        src = np.empty(M, dtype=np.int64)
-        dst = np.empty(M, dtype=np.int64)
-        state = np.full(M, FREE if free else PENDING, dtype=np.uint8)
-        src[first], dst[first] = s, d
-        second = first[level] + 1
-        src[second], dst[second] = d[level], s[level]  # the level pair's other direction
-        state[first[level]] |= _TWIN_NEXT
-        state[second] |= _TWIN_PREV
+        t = self.times
+        src, dst, state = fastpath.directed_edges(a, b, t, FREE if free else PENDING,
+                                                  _TWIN_NEXT, _TWIN_PREV)
+        M = len(src)
         X = self.nodes
-        w = edge_cost(self.problem, X[src], X[dst], self.times[src], self.times[dst])
+        w = edge_cost(self.problem, X, X, t[src], t[dst], src, dst)
         self._src.append(src)
         self._dst.append(dst)
         self._w.append(w)

@@ -507,7 +507,8 @@ class CostMetric:
                               *self._kernel_args())
 
     def edge_sums(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray,
-                  add: float = 0.0) -> np.ndarray:
+                  add: float = 0.0, src: np.ndarray | None = None,
+                  dst: np.ndarray | None = None) -> np.ndarray:
         """Σ_{t=t1+1..t2} (H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t) + add) for many edges at once.
 
         The edge cost of the planners (Sec. 3.2.2, :func:`dgmp.mcrrm.edge_cost`), one term
@@ -516,11 +517,13 @@ class CostMetric:
         Parameters
         ----------
         X1, X2 : ndarray, shape (E, 6)
-            Edge sources and targets, radians.
+            Edge sources and targets, radians; with ``src`` and ``dst``, any number of rows.
         t1, t2 : ndarray of int, shape (E,)
             Their slots, 0 <= t1 <= t2 < T.
         add : float
             Added to every term (the planners' cost floor).
+        src, dst : ndarray of int, shape (E,), optional
+            Edge e runs from X1[src[e]] to X2[dst[e]] (a roadmap's nodes, not gathered).
 
         Returns
         -------
@@ -531,15 +534,28 @@ class CostMetric:
         X2 = np.ascontiguousarray(X2, dtype=float)
         t1 = np.asarray(t1).astype(np.int64).reshape(-1)
         t2 = np.asarray(t2).astype(np.int64).reshape(-1)
-        if X1.shape != X2.shape or X1.ndim != 2 or X1.shape[1] != len(robot.JOINT_NAMES) \
-                or t1.shape != t2.shape or len(t1) != len(X1):
+        if (src is None) != (dst is None):
+            raise ValueError("edge_sums: give both src and dst, or neither")
+        if src is None:
+            src = dst = np.arange(len(X1))
+            same = X1.shape == X2.shape
+        else:
+            src = np.asarray(src).astype(np.int64, copy=False).reshape(-1)
+            dst = np.asarray(dst).astype(np.int64, copy=False).reshape(-1)
+            same = src.shape == dst.shape and X1.ndim == X2.ndim and X1.shape[1:] == X2.shape[1:]
+        if not same or X1.ndim != 2 or X1.shape[1] != len(robot.JOINT_NAMES) \
+                or t1.shape != t2.shape or len(t1) != len(src):
             raise ValueError(f"edge_sums: X1 {X1.shape}, X2 {X2.shape}, t1 {t1.shape}, "
-                             f"t2 {t2.shape}: expected (E, 6), (E, 6), (E,), (E,)")
+                             f"t2 {t2.shape}, src {src.shape}, dst {dst.shape}: expected "
+                             f"(E, 6), (E, 6), (E,), (E,) (or X1, X2 (N, 6) with src, dst (E,))")
         if t1.size and (t1.min() < 0 or t2.max() >= self.T or np.any(t2 < t1)):
             raise ValueError(f"edge_sums: slots must satisfy 0 <= t1 <= t2 < {self.T}")
-        if len(X1) == 0:
+        if src.size and (min(src.min(), dst.min()) < 0 or src.max() >= len(X1)
+                         or dst.max() >= len(X2)):
+            raise ValueError(f"edge_sums: src, dst must index the {len(X1)} and {len(X2)} rows")
+        if len(t1) == 0:
             return np.zeros(0)
-        return fastcost.edge_sums(X1, X2, t1, t2, float(add), *self._kernel_args())
+        return fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), *self._kernel_args())
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.

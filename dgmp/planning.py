@@ -147,11 +147,16 @@ class FlooredCost:
         """H(Q, t) + floor, shape (N,)."""
         return self.H(Q, t) + self.floor
 
-    def edge_sums(self, X1, X2, t1, t2) -> np.ndarray | None:
+    def edge_sums(self, X1, X2, t1, t2, src=None, dst=None) -> np.ndarray | None:
         """Edge costs Σ (H + floor) over each edge's terms (E,), or None when ``H`` has no
-        ``edge_sums`` (then :func:`dgmp.mcrrm.edge_cost` sums the terms itself)."""
+        ``edge_sums`` (then :func:`dgmp.mcrrm.edge_cost` sums the terms itself); ``src``,
+        ``dst`` as for :meth:`dgmp.model.CostMetric.edge_sums`."""
         sums = getattr(self.H, "edge_sums", None)
-        return None if sums is None else sums(X1, X2, t1, t2, add=self.floor)
+        if sums is None:
+            return None
+        if src is None:
+            return sums(X1, X2, t1, t2, add=self.floor)
+        return sums(X1, X2, t1, t2, add=self.floor, src=src, dst=dst)
 
 
 class JointTermBound:

@@ -73,6 +73,32 @@ def test_planner_edge_costs_are_the_same_with_and_without_the_compiled_sums(suga
                                  lambda Q, t: floored(Q, t), free, edge)
     np.testing.assert_allclose(mcrrm.edge_cost(fast, X1, X2, t1, t2),
                                mcrrm.edge_cost(slow, X1, X2, t1, t2), rtol=1e-12)
+    # edges between the rows of one node array: read in place, or gathered without edge_sums
+    X = np.vstack([X1, X2])
+    rng = np.random.default_rng(5)
+    src, dst = rng.integers(0, len(X), 300), rng.integers(0, len(X), 300)
+    s1 = rng.integers(0, T - 60, 300)
+    s2 = s1 + rng.integers(0, 60, 300)
+    at = mcrrm.edge_cost(fast, X, X, s1, s2, src, dst)
+    assert np.array_equal(at, mcrrm.edge_cost(fast, X[src], X[dst], s1, s2))   # bitwise
+    np.testing.assert_allclose(mcrrm.edge_cost(slow, X, X, s1, s2, src, dst), at, rtol=1e-12)
+
+
+def test_indexed_edge_sums_equal_the_sums_of_the_gathered_rows(sugar_metric):
+    """edge_sums(X, X, ..., src, dst) is bitwise edge_sums(X[src], X[dst], ...); indices out of
+    range, one of the two missing, or lengths that differ are refused."""
+    H = sugar_metric
+    X1, X2, t1, t2 = random_edges(H.T, np.random.default_rng(4), 300, 40, 0.2)
+    X = np.vstack([X1, X2])
+    src, dst = np.arange(300), np.arange(300, 600)[::-1]
+    got = H.edge_sums(X, X, t1, t2, add=0.25, src=src, dst=dst)
+    assert np.array_equal(got, H.edge_sums(X[src], X[dst], t1, t2, add=0.25))
+    with pytest.raises(ValueError, match="index"):
+        H.edge_sums(X, X, t1, t2, src=src, dst=dst + 1)
+    with pytest.raises(ValueError, match="both"):
+        H.edge_sums(X, X, t1, t2, src=src)
+    with pytest.raises(ValueError, match="expected"):
+        H.edge_sums(X, X, t1, t2, src=src[:-1], dst=dst)
 
 
 def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_metric):
