@@ -125,10 +125,10 @@ Choices the paper leaves open (and what this module does)
   those found in collision: near an obstacle they mostly collide too (with
   ``share_nodes=False`` often between copies of one node), and deleting them one search at a
   time repaired the same subtree of tens of thousands of nodes 17-23 times per scheduled run
-  (the canister at 100,000 samples with copies; 1-3 times now, with 1% more segments checked). Every search
-  still returns a shortest free path (same costs; among equal-cost paths another may be kept,
-  so far always through the same configurations). Each
-  segment is checked at most once. Nodes never depend on connection edges, so the roadmap
+  (the canister at 100,000 samples with copies; 1-3 times now, with 1% more segments
+  checked). Every search still returns a shortest free path (same costs; among equal-cost
+  paths another may be kept, so far always through the same configurations). Each segment is
+  checked at most once. Nodes never depend on connection edges, so the roadmap
   and every anytime cost equal the eager version's (``lazy=False``; tested on the planar
   problem and the robot), with 10-20 times fewer segments checked. Edge *costs* are still
   computed when an edge is added (Dijkstra needs them), except for pruned edges (next item).
@@ -1795,8 +1795,8 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
         step = np.minimum(1.0, d_max / np.maximum(dist, 1e-300))  # extend by at most d_max
         Xnew = Xp + step[:, None] * v
         move = dist > 1e-12 * d_max
-        Xp, Xnew, parent, comp, sample = Xp[move], Xnew[move], parent[move], comp[move], sample[move]
-        reach = step[move] >= 1.0
+        Xp, Xnew, parent, comp = Xp[move], Xnew[move], parent[move], comp[move]
+        sample, reach = sample[move], step[move] >= 1.0
         if o.share_nodes:  # one node per reached sample, one per (sample, parent) otherwise
             Xnew[reach] = S[sample[reach]]
             key = sample * (rm.n + 1) + np.where(reach, 0, parent + 1)
@@ -1815,25 +1815,14 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
             key = key[ok]
             if o.time_rule == "parent":  # a node per slot too: copies may differ in time
                 key = key * (problem.T + 1) + tnew
-            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-            order = np.argsort(first, kind="stable")  # nodes in the order of their first entry
-            rank = np.empty_like(order)
-            rank[order] = np.arange(len(order))
-            own, node_of = first[order], rank[inv]
+            own, node_of = _groups(key)
         else:
             own = node_of = np.arange(len(Xnew))
         if o.time_rule != "parent":
             tnew = np.zeros(len(Xnew), dtype=np.int64)
             tnew[own] = time_index(problem, Xnew[own])  # k(x): nearest guide point (Sec. 3.2.2)
         new = rm.add_nodes(Xnew[own], tnew[own], comp[own])
-        if o.share_nodes:  # each node's distinct parents, (M, P) padded with -1
-            pair = np.unique(np.stack([node_of, parent], axis=1), axis=0)
-            cnt = np.bincount(pair[:, 0], minlength=len(own))
-            pos = np.arange(len(pair)) - (np.cumsum(cnt) - cnt)[pair[:, 0]]
-            parents = np.full((len(own), int(cnt.max(initial=1))), -1, dtype=np.int64)
-            parents[pair[:, 0], pos] = pair[:, 1]
-        else:
-            parents = parent
+        parents = _parent_rows(node_of, parent, len(own)) if o.share_nodes else parent
         rows = np.zeros((len(own), n_comp), dtype=bool)
         rows[node_of, comp] = True
         member.append(rows)
@@ -1852,6 +1841,26 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
 
     return run_anytime(problem, rm, grow, start, goal, o, batch_size, "mcrrm", clock,
                        return_if_solved_at_zero=True)
+
+
+def _groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entries with equal keys (E,) as one node each: ``own`` (M,), the first entry of each
+    node, nodes in the order of their first entries, and ``node_of`` (E,), each entry's node."""
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inv]
+
+
+def _parent_rows(node_of: np.ndarray, parent: np.ndarray, M: int) -> np.ndarray:
+    """The distinct parents of each of M nodes, (M, P) in increasing order, padded with -1."""
+    pair = np.unique(np.stack([node_of, parent], axis=1), axis=0)
+    cnt = np.bincount(pair[:, 0], minlength=M)
+    pos = np.arange(len(pair)) - (np.cumsum(cnt) - cnt)[pair[:, 0]]
+    rows = np.full((M, int(cnt.max(initial=1))), -1, dtype=np.int64)
+    rows[pair[:, 0], pos] = pair[:, 1]
+    return rows
 
 
 # --------------------------------------------------------------------------------------------
