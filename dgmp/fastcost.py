@@ -239,20 +239,22 @@ def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, mean_j,
-                W_j, A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
+def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, joint, plane,
+                origin, mean_j, W_j, A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
     """out[e] for the edges lo <= e < hi, from X1[i1[e]] to X2[i2[e]] (see :func:`edge_sums`)."""
     D = X1.shape[1]
     q = np.empty(D)
     r, c, s = np.empty(D), np.empty(D), np.empty(D)
     cd, sd = np.empty(D), np.empty(D)
     dk = np.empty(A.shape[1])
+    known = last.shape[0] > 0
     for e in range(lo, hi):
         a, b = i1[e], i2[e]
         dt = t2[e] - t1[e]
         n = dt if dt > 0 else 1
+        at_end = known and last_t[b] == t2[e]  # the last term, H(x2, t2) + add, is given
         acc = 0.0
-        for j in range(1, n + 1):
+        for j in range(1, n if at_end else n + 1):
             frac = j / dt if dt > 0 else 1.0
             for i in range(D):
                 q[i] = X1[a, i] + frac * (X2[b, i] - X1[a, i])
@@ -272,12 +274,14 @@ def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, 
                     c[i] = ci
             acc += _h(q, t1[e] + (j if dt > 0 else 0), c, s, hand_points, joint, plane, origin,
                       mean_j, W_j, A, K_hat, g, c_l, r, dk) + add
+        if at_end:
+            acc += last[b]
         out[e] = acc
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def edge_sums(X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, mean_j, W_j, A,
-              K_hat, g, c_l):  # pragma: no cover (compiled)
+def edge_sums(X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, joint, plane, origin,
+              mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
     """Σ (H + add) over the interpolated terms of many edges (the edge cost of Sec. 3.2.2).
 
     Edge e with t2 > t1 has the terms ``x1 + (j / (t2 - t1)) (x2 - x1)`` at slot t1 + j,
@@ -297,6 +301,9 @@ def edge_sums(X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, me
         Its slots, t2 >= t1.
     add : float
         Added to every term (the cost floor).
+    last, last_t : ndarray, shape (N2,) or (0,)
+        ``last[k]`` = H(X2[k], last_t[k]) + add: the last term of every edge into row k whose
+        t2 is ``last_t[k]`` (the term at x2 itself), taken as given; empty arrays: none.
     hand_points, joint, ..., c_l
         As for :func:`h_sum`.
 
@@ -308,8 +315,9 @@ def edge_sums(X1, X2, i1, i2, t1, t2, add, hand_points, joint, plane, origin, me
     out = np.empty(E)
     blocks = max(1, min(64, E // 256))
     for b in prange(blocks):
-        _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, i1, i2, t1, t2, add,
-                    hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, out)
+        _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, i1, i2, t1, t2, add, last,
+                    last_t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
+                    out)
     return out
 
 

@@ -519,7 +519,8 @@ def _edge_terms(X1, X2, t1, t2, max_terms: int | None = None):
 
 def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
               t1: np.ndarray, t2: np.ndarray, src: np.ndarray | None = None,
-              dst: np.ndarray | None = None) -> np.ndarray:
+              dst: np.ndarray | None = None, last: np.ndarray | None = None,
+              last_slots: np.ndarray | None = None) -> np.ndarray:
     """Edge cost H_e of many directed edges at once (Sec. 3.2.2).
 
     H_e(x1, x2) = Σ_{t=t1+1}^{t2} H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t), and H(x2, t1) when
@@ -535,6 +536,9 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
     src, dst : ndarray of int, shape (M,), optional
         Edge i runs from X1[src[i]] to X2[dst[i]] (X1, X2 then any number of rows, e.g. a
         roadmap's nodes): a cost with ``edge_sums`` reads the rows in place.
+    last, last_slots : ndarray, shape (len(X2),), optional
+        With ``src`` and ``dst``: ``last[k]`` = cost(X2[k], last_slots[k]), given; a cost with
+        ``edge_sums`` takes the last term of an edge into row k at that slot from it.
 
     Returns
     -------
@@ -552,7 +556,8 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
         if not (len(src) == len(dst) == len(t1) == len(t2)):
             raise ValueError(f"edge_cost: src, dst, t1, t2 have different lengths "
                              f"{len(src)}, {len(dst)}, {len(t1)}, {len(t2)}")
-        w = None if sums is None or len(src) == 0 else sums(X1, X2, t1, t2, src=src, dst=dst)
+        w = None if sums is None or len(src) == 0 else sums(
+            X1, X2, t1, t2, src=src, dst=dst, last=last, last_slots=last_slots)
         if w is not None:
             if np.any(t2 < t1):
                 raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
@@ -990,6 +995,9 @@ class Roadmap:
         self._X = GrowingArray((D,), float)
         self._t = GrowingArray((), np.int64)
         self._label = GrowingArray((), np.int32)
+        # cost(x, k) of each node at its slot k, the last term of every edge into it, when the
+        # cost sums edges itself (``edge_sums``)
+        self._h = (GrowingArray((), float) if hasattr(problem.cost, "edge_sums") else None)
         self._src = GrowingArray((), np.int32, 4096)
         self._dst = GrowingArray((), np.int32, 4096)
         self._w = GrowingArray((), float, 4096)
@@ -1092,6 +1100,8 @@ class Roadmap:
         ids = self._X.append(X)
         self._t.append(t)
         self._label.append(np.broadcast_to(np.asarray(label, dtype=np.int32), (len(X),)))
+        if self._h is not None:               # H at each node's own slot: edges' last terms
+            self._h.append(checked_cost(self.problem, self.nodes[ids], self.times[ids]))
         return ids
 
     def add_pairs(self, a: np.ndarray, b: np.ndarray, free: bool = True) -> None:
@@ -1110,7 +1120,8 @@ class Roadmap:
                                                   _TWIN_NEXT, _TWIN_PREV)
         M = len(src)
         X = self.nodes
-        w = edge_cost(self.problem, X, X, t[src], t[dst], src, dst)
+        h = None if self._h is None else self._h.view()
+        w = edge_cost(self.problem, X, X, t[src], t[dst], src, dst, h, None if h is None else t)
         self._src.append(src)
         self._dst.append(dst)
         self._w.append(w)

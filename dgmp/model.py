@@ -508,7 +508,8 @@ class CostMetric:
 
     def edge_sums(self, X1: np.ndarray, X2: np.ndarray, t1: np.ndarray, t2: np.ndarray,
                   add: float = 0.0, src: np.ndarray | None = None,
-                  dst: np.ndarray | None = None) -> np.ndarray:
+                  dst: np.ndarray | None = None, last: np.ndarray | None = None,
+                  last_slots: np.ndarray | None = None) -> np.ndarray:
         """Σ_{t=t1+1..t2} (H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t) + add) for many edges at once.
 
         The edge cost of the planners (Sec. 3.2.2, :func:`dgmp.mcrrm.edge_cost`), one term
@@ -524,6 +525,10 @@ class CostMetric:
             Added to every term (the planners' cost floor).
         src, dst : ndarray of int, shape (E,), optional
             Edge e runs from X1[src[e]] to X2[dst[e]] (a roadmap's nodes, not gathered).
+        last, last_slots : ndarray, shape (len(X2),), optional
+            ``last[k]`` = H(X2[k], last_slots[k]) + add, given (a roadmap's node values): the
+            last term of an edge into row k whose t2 is ``last_slots[k]`` is taken from it
+            (the term at x2 itself rather than at x1 + 1.0 (x2 - x1), equal to rounding).
 
         Returns
         -------
@@ -553,9 +558,20 @@ class CostMetric:
         if src.size and (min(src.min(), dst.min()) < 0 or src.max() >= len(X1)
                          or dst.max() >= len(X2)):
             raise ValueError(f"edge_sums: src, dst must index the {len(X1)} and {len(X2)} rows")
+        if (last is None) != (last_slots is None):
+            raise ValueError("edge_sums: give both last and last_slots, or neither")
+        if last is None:
+            last, last_slots = np.zeros(0), np.zeros(0, dtype=np.int64)
+        else:
+            last = np.ascontiguousarray(last, dtype=float).reshape(-1)
+            last_slots = np.asarray(last_slots).astype(np.int64, copy=False).reshape(-1)
+            if len(last) != len(X2) or len(last_slots) != len(X2):
+                raise ValueError(f"edge_sums: last {last.shape} and last_slots "
+                                 f"{last_slots.shape}: expected ({len(X2)},), one per row of X2")
         if len(t1) == 0:
             return np.zeros(0)
-        return fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), *self._kernel_args())
+        return fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), last, last_slots,
+                                  *self._kernel_args())
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.

@@ -147,16 +147,18 @@ class FlooredCost:
         """H(Q, t) + floor, shape (N,)."""
         return self.H(Q, t) + self.floor
 
-    def edge_sums(self, X1, X2, t1, t2, src=None, dst=None) -> np.ndarray | None:
+    def edge_sums(self, X1, X2, t1, t2, src=None, dst=None, last=None,
+                  last_slots=None) -> np.ndarray | None:
         """Edge costs Σ (H + floor) over each edge's terms (E,), or None when ``H`` has no
         ``edge_sums`` (then :func:`dgmp.mcrrm.edge_cost` sums the terms itself); ``src``,
-        ``dst`` as for :meth:`dgmp.model.CostMetric.edge_sums`."""
+        ``dst``, ``last`` (values of this cost, floor included) and ``last_slots`` as for
+        :meth:`dgmp.model.CostMetric.edge_sums`."""
         sums = getattr(self.H, "edge_sums", None)
         if sums is None:
             return None
-        if src is None:
-            return sums(X1, X2, t1, t2, add=self.floor)
-        return sums(X1, X2, t1, t2, add=self.floor, src=src, dst=dst)
+        extra = {k: v for k, v in (("src", src), ("dst", dst), ("last", last),
+                                   ("last_slots", last_slots)) if v is not None}
+        return sums(X1, X2, t1, t2, add=self.floor, **extra)
 
 
 class JointTermBound:

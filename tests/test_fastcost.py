@@ -101,6 +101,33 @@ def test_indexed_edge_sums_equal_the_sums_of_the_gathered_rows(sugar_metric):
         H.edge_sums(X, X, t1, t2, src=src[:-1], dst=dst)
 
 
+def test_given_last_terms_replace_the_term_at_x2_where_the_slot_matches(sugar_metric):
+    """With ``last`` (H at each row of X2 at its slot) an edge's last term is taken from it when
+    the edge ends at that slot: equal to the computed sums to rounding; a last value moved by 1
+    moves exactly those edges' sums by 1; edges ending at another slot ignore it."""
+    H = sugar_metric
+    rng = np.random.default_rng(8)
+    X1, X2, t1, t2 = random_edges(H.T, rng, 400, 30, 0.2)
+    t2[:100] = t1[:100]                                                 # level edges
+    X = np.vstack([X1, X2])
+    src, dst = np.arange(400), np.arange(400, 800)
+    slots = np.concatenate([t1, t2])
+    last = H(X, slots) + 0.5
+    ref = H.edge_sums(X, X, t1, t2, add=0.5, src=src, dst=dst)
+    got = H.edge_sums(X, X, t1, t2, add=0.5, src=src, dst=dst, last=last, last_slots=slots)
+    np.testing.assert_allclose(got, ref, rtol=1e-13)
+    moved = H.edge_sums(X, X, t1, t2, add=0.5, src=src, dst=dst, last=last + 1.0,
+                        last_slots=slots)
+    np.testing.assert_allclose(moved - got, 1.0, rtol=0, atol=1e-9 * ref.max())
+    other = H.edge_sums(X, X, t1, t2, add=0.5, src=src, dst=dst, last=last + 1.0,
+                        last_slots=slots + 1)                           # no edge ends there
+    assert np.array_equal(other, ref)
+    with pytest.raises(ValueError, match="both"):
+        H.edge_sums(X, X, t1, t2, src=src, dst=dst, last=last)
+    with pytest.raises(ValueError, match="one per row"):
+        H.edge_sums(X, X, t1, t2, src=src, dst=dst, last=last[:5], last_slots=slots[:5])
+
+
 def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_metric):
     H = sugar_metric
     X = np.zeros((2, 6))
