@@ -375,3 +375,36 @@ def connection_pairs(d_old, j_old, Xn, ids, parents, r, k):  # pragma: no cover 
             a[n], b[n] = ids[i], cj[order[c]]
             n += 1
     return a[:n], b[:n]
+
+
+@njit(cache=True, nogil=True)
+def first_members(lab, member):  # pragma: no cover (compiled)
+    """The first label of each row of ``lab`` (M, k) that is a member of each of C sets.
+
+    Parameters
+    ----------
+    lab : ndarray of int64, shape (M, k)
+        Labels 0..n-1, -1 for none (:func:`query`'s rows).
+    member : ndarray of bool, shape (n, C)
+
+    Returns
+    -------
+    ndarray of int64, shape (M, C)
+        -1 where a row holds no member of a set.
+    """
+    M, K = lab.shape
+    C = member.shape[1]
+    out = np.full((M, C), -1, dtype=np.int64)
+    for m in range(M):
+        left = C
+        for j in range(K):
+            x = lab[m, j]
+            if x < 0:
+                break
+            for c in range(C):
+                if out[m, c] < 0 and member[x, c]:
+                    out[m, c] = x
+                    left -= 1
+            if left == 0:
+                break
+    return out

@@ -830,10 +830,9 @@ def component_nearest(index: NeighbourIndex, member: np.ndarray, comps: list, Q:
         The k' = min(k, n) nearest nodes of the union (:meth:`NeighbourIndex.query`).
     """
     dist, lab = index.query(Q, k)
-    mem = member[lab]                                             # (M, k', C)
-    near = np.take_along_axis(lab, mem.argmax(axis=1), axis=1)    # the first member of each
-    for c in np.flatnonzero(~mem.any(axis=1).all(axis=0)):
-        miss = ~mem[:, :, c].any(axis=1)                          # none among the k'
+    near = fastknn.first_members(lab, member)                     # -1: none among the k'
+    for c in np.flatnonzero((near < 0).any(axis=0)):
+        miss = near[:, c] < 0
         near[miss, c] = comps[c].nearest(Q[miss])[1]
     return near, dist, lab
 
@@ -1866,11 +1865,13 @@ def _groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _parent_rows(node_of: np.ndarray, parent: np.ndarray, M: int) -> np.ndarray:
     """The distinct parents of each of M nodes, (M, P) in increasing order, padded with -1."""
-    pair = np.unique(np.stack([node_of, parent], axis=1), axis=0)
-    cnt = np.bincount(pair[:, 0], minlength=M)
-    pos = np.arange(len(pair)) - (np.cumsum(cnt) - cnt)[pair[:, 0]]
+    span = int(parent.max(initial=0)) + 1
+    key = np.unique(node_of.astype(np.int64) * span + parent)   # by node, then parent
+    node, par = key // span, key % span
+    cnt = np.bincount(node, minlength=M)
+    pos = np.arange(len(key)) - (np.cumsum(cnt) - cnt)[node]
     rows = np.full((M, int(cnt.max(initial=1))), -1, dtype=np.int64)
-    rows[pair[:, 0], pos] = pair[:, 1]
+    rows[node, pos] = par
     return rows
 
 

@@ -328,6 +328,16 @@ def test_component_nearest_equals_each_components_own_query():
     assert np.array_equal(j, j_ref) and np.array_equal(d, d_ref)
 
 
+def test_first_members_takes_the_first_label_of_each_set_in_row_order():
+    """fastknn.first_members: per row and set the first member in the row's order, -1 where
+    the row (cut short by -1) holds none."""
+    from dgmp import fastknn
+    member = np.array([[1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 0, 0]], dtype=bool)
+    lab = np.array([[3, 2, 0, 1], [1, 0, -1, -1], [-1, -1, -1, -1]])
+    assert np.array_equal(fastknn.first_members(lab, member),
+                          [[2, 2, -1], [0, 1, -1], [-1, -1, -1]])
+
+
 @pytest.mark.parametrize("which", ["planar", "ball"])
 def test_components_reaching_one_sample_share_one_node(which):
     """With share_nodes (the default) the roadmap holds exactly the configurations of the
