@@ -208,8 +208,9 @@ class PlanningProblem:
     cost : callable
         ``cost(Q, t) -> h``: Q (N, D), t (N,) int slot indices, h (N,) float, strictly positive.
         The cost metric H(θ, t) of Sec. 3.1.2. If it has a method ``edge_sums(X1, X2, t1, t2,
-        src=None, dst=None)`` returning the edge costs (E,) or None, :func:`edge_cost` uses it
-        (a compiled sum over each edge's terms, :meth:`dgmp.model.CostMetric.edge_sums`).
+        src=None, dst=None, last=None, last_slots=None)`` returning the edge costs (E,) or None,
+        :func:`edge_cost` uses it (a compiled sum over each edge's terms,
+        :meth:`dgmp.model.CostMetric.edge_sums`).
     in_collision : callable
         ``in_collision(Q) -> (N,) bool``, True where a configuration collides.
     edge_free : callable
@@ -547,36 +548,35 @@ def edge_cost(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray,
     """
     X1 = np.asarray(X1, dtype=float).reshape(-1, problem.dim)
     X2 = np.asarray(X2, dtype=float).reshape(-1, problem.dim)
-    sums = getattr(problem.cost, "edge_sums", None)
-    if src is not None or dst is not None:
+    t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
+    t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
+    indexed = src is not None or dst is not None
+    if indexed:
         src = np.asarray(src, dtype=np.int64).reshape(-1)
         dst = np.asarray(dst, dtype=np.int64).reshape(-1)
-        t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
-        t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
         if not (len(src) == len(dst) == len(t1) == len(t2)):
             raise ValueError(f"edge_cost: src, dst, t1, t2 have different lengths "
                              f"{len(src)}, {len(dst)}, {len(t1)}, {len(t2)}")
-        w = None if sums is None or len(src) == 0 else sums(
-            X1, X2, t1, t2, src=src, dst=dst, last=last, last_slots=last_slots)
-        if w is not None:
-            if np.any(t2 < t1):
-                raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
-            return _positive_costs(w, len(src), "edge sums of H(θ, t)")
-        X1, X2 = X1[src], X2[dst]
-    t1 = np.asarray(t1, dtype=np.int64).reshape(-1)
-    t2 = np.asarray(t2, dtype=np.int64).reshape(-1)
-    if not (len(X1) == len(X2) == len(t1) == len(t2)):
+    elif not (len(X1) == len(X2) == len(t1) == len(t2)):
         raise ValueError(f"edge_cost: X1, X2, t1, t2 have different lengths "
                          f"{len(X1)}, {len(X2)}, {len(t1)}, {len(t2)}")
     if np.any(t2 < t1):
         raise ValueError("edge_cost: t2 < t1 for some edge (edges run forward in time)")
-    if len(X1) == 0:
+    if len(t1) == 0:
         return np.zeros(0)
-    w = None if sums is None else sums(X1, X2, t1, t2)  # compiled, without the terms stored
-    if w is None:
-        P, tt, offsets = _edge_terms(X1, X2, t1, t2)
-        return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's slots
-    return _positive_costs(w, len(X1), "edge sums of H(θ, t)")
+    sums = getattr(problem.cost, "edge_sums", None)
+    if sums is None:
+        w = None
+    elif indexed:  # compiled, the rows read in place
+        w = sums(X1, X2, t1, t2, src=src, dst=dst, last=last, last_slots=last_slots)
+    else:
+        w = sums(X1, X2, t1, t2)  # compiled, without the terms stored
+    if w is not None:
+        return _positive_costs(w, len(t1), "edge sums of H(θ, t)")
+    if indexed:
+        X1, X2 = X1[src], X2[dst]
+    P, tt, offsets = _edge_terms(X1, X2, t1, t2)
+    return np.add.reduceat(checked_cost(problem, P, tt), offsets)  # Σ over the edge's slots
 
 
 def expand_path(Xn: np.ndarray, tn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
