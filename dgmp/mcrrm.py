@@ -1193,9 +1193,10 @@ class Roadmap:
         par = (np.full((M, 1), -1, dtype=np.int64) if parents is None
                else np.asarray(parents, dtype=np.int64).reshape(M, -1))
         r, k = self.connection_rule(ids + 1)  # the rule for the node count when each is added
-        K = min(int(k.max()), self.index.n)  # the columns of a query for int(k.max())
+        kmax, rmax = int(k.max()), float(r.max())
+        K = min(kmax, self.index.n)  # the columns of a query for kmax
         if known is None:
-            d_old, j_old = self.index.query(Xn, int(k.max()), float(r.max()))
+            d_old, j_old = self.index.query(Xn, kmax, rmax)
         else:  # the same rows: the first K columns (those beyond r.max() are dropped below)
             has, d_kn, j_kn = known
             if d_kn.shape[1] < K:
@@ -1204,8 +1205,7 @@ class Roadmap:
             d_old[has], j_old[has] = d_kn[has, :K], j_kn[has, :K]
             miss = ~has
             if miss.any():
-                d_old[miss], j_old[miss] = self.index.query(Xn[miss], int(k.max()),
-                                                            float(r.max()))
+                d_old[miss], j_old[miss] = self.index.query(Xn[miss], kmax, rmax)
         a, b = fastknn.connection_pairs(  # at most k_n within r_n, earlier new nodes included
             d_old, j_old, np.ascontiguousarray(Xn), ids.astype(np.int64),
             np.ascontiguousarray(par), r.astype(float), k.astype(np.int64))
@@ -1786,8 +1786,9 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
     # components' nearest nodes (component_nearest) and the RRG candidates of a new node at the
     # sample itself (Roadmap.connect, ``known``)
     fused = o.share_nodes and o.k_factor is not None
-    member = GrowingArray((n_comp,), bool)  # node i in the node set of C_c
-    member.append(labels[slots][:, None] == np.arange(n_comp))
+    member = GrowingArray((n_comp,), bool)  # node i in the node set of C_c (read when fused)
+    if fused:
+        member.append(labels[slots][:, None] == np.arange(n_comp))
 
     def grow(B: int) -> np.ndarray:
         S = stream.take(B)  # samples of the Gaussian mixture of the guide points (Sec. 3.2.1)
@@ -1833,11 +1834,13 @@ def plan_mcrrm(problem: PlanningProblem, options: MCRRMOptions = MCRRMOptions(),
             tnew[own] = time_index(problem, Xnew[own])  # k(x): nearest guide point (Sec. 3.2.2)
         new = rm.add_nodes(Xnew[own], tnew[own], comp[own])
         parents = _parent_rows(node_of, parent, len(own)) if o.share_nodes else parent
-        rows = np.zeros((len(own), n_comp), dtype=bool)
-        rows[node_of, comp] = True
-        member.append(rows)
-        at = sample[own]
-        known = (reach[own], dS[at], jS[at]) if fused else None
+        known = None
+        if fused:
+            rows = np.zeros((len(own), n_comp), dtype=bool)
+            rows[node_of, comp] = True
+            member.append(rows)
+            at = sample[own]
+            known = (reach[own], dS[at], jS[at])
         rm.connect(new, parents, known)  # joins C_i and the global graph, RRG edges to any C_j
         node = new[node_of]
         for c in range(n_comp):
