@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # QUICK=1 runs every notebook with its small-budget parameters (local previews only).
 QUICK ?= 0
 NB_TIMEOUT ?= 5400
-# `make bench` prints a benchmark of dgmp.bench: plan (default), learn or collision.
+# `make bench` prints a benchmark of dgmp.bench: plan (default), learn, collision, sugar or judge.
 BENCH ?= plan
 # One BLAS thread per process: on 2 shared cores, threaded BLAS in small matrix products
 # (weighted DTW, batched kinematics) is several times slower, and experiments run in parallel.

@@ -29,6 +29,10 @@ plan
     model is used and the output says so.  The paper: 1.5 s without and 410 s on average with
     an obstacle.
 
+judge
+    Seconds per judged plan: the whole judgement (contacts, scoop, the fast grain judge) of each
+    committed validation plan of ``data/sugar/plans`` (``--n``: the first n).
+
 sugar
     The reference grain judge (every grain simulated) and the fast judge on the first committed
     sugar demonstration (``--n`` simulated seconds after the fill; default up to the end of its
@@ -298,8 +302,44 @@ def bench_sugar(n: int | None = None, seed: int = 0) -> dict:
     return out
 
 
-BENCHMARKS = {"collision": bench_collision, "learn": bench_learn, "plan": bench_plan,
-              "sugar": bench_sugar}
+def bench_judge(n: int | None = None, seed: int = 0) -> dict:
+    """Seconds per judged plan: :func:`dgmp.evaluate.evaluate` (contacts, scoop, the fast grain
+    judge) on the committed validation plans of ``data/sugar/plans``, one after another.
+
+    Parameters
+    ----------
+    n : int, optional
+        Judge the first n plans only (default all).
+    seed : int
+        Seed of the teaspoonful.
+
+    Returns
+    -------
+    dict
+        ``plans`` judged, ``median_seconds``, ``max_seconds``, ``total_seconds`` and, per plan,
+        its status and seconds.
+    """
+    from dgmp import evaluate, sugar
+
+    if n is not None and n < 1:
+        raise ValueError(f"--n: expected a positive number of plans, got {n}")
+    runs = sugar.validation_plans()[:n]
+    if not runs:
+        raise ValueError(f"{sugar.PLAN_DIR}: no validation plans (python -m dgmp.sugar plans)")
+    per_plan = {}
+    for run in runs:
+        start = time.perf_counter()
+        res = evaluate.evaluate(run["scene"], run["t"], run["q"], seed=seed)
+        per_plan[run["name"]] = {"status": res["status"], "seconds": time.perf_counter() - start}
+    seconds = [v["seconds"] for v in per_plan.values()]
+    return {"benchmark": "judge", "judge": "fast", "plans": len(runs),
+            "median_seconds": float(np.median(seconds)), "max_seconds": float(max(seconds)),
+            "total_seconds": float(sum(seconds)), "per_plan": per_plan,
+            "python": platform.python_version()}
+
+
+BENCHMARKS = {"collision": bench_collision, "judge": bench_judge, "learn": bench_learn,
+              "plan": bench_plan, "sugar": bench_sugar}
 """Benchmark name -> function ``(n, seed) -> dict``."""
 
 

@@ -243,3 +243,17 @@ def test_agreement_problems_names_a_missed_spill_and_low_agreement():
     assert any("1 of 2 collision-free" in p for p in problems)
     table.loc["a", "collides"] = True
     assert sugar.agreement_problems(table) == []
+
+
+def test_bench_judge_times_the_committed_validation_plans(capsys):
+    """python -m dgmp.bench judge --n 2 --json: two plans judged, a status and seconds each."""
+    import json
+
+    from dgmp import bench
+
+    assert bench.main(["judge", "--n", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["plans"] == len(out["per_plan"]) == 2
+    assert all(v["seconds"] > 0 and v["status"] for v in out["per_plan"].values())
+    assert out["max_seconds"] >= out["median_seconds"] > 0
+    assert bench.main(["judge", "--n", "0"]) == 2
