@@ -45,10 +45,10 @@ from dgmp import __version__
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 COST_WARN_FACTOR = 10.0
 """``dgmp plan`` warns when the plan's cost exceeds this many times the largest cost of a
-demonstration under the model (:func:`demonstration_costs`): on the committed sugar model the
-demonstrations cost 4,500-10,300, converged MC-RRM plans around an obstacle about 18,500, and a
-first solution that skips part of the task 3 million (``dgmp.planning``, "Stopping only a
-plausible plan")."""
+demonstration under the model (:func:`demonstration_costs`): the demonstrations' own costs are
+the scale of a plausible plan, a converged plan around an obstacle costs somewhat more, and a
+first solution that skips part of the task orders of magnitude more (``dgmp.planning``,
+"Stopping only a plausible plan")."""
 
 JUDGE_CHOICES = ("fast", "reference", "contact")
 """``--judge`` of ``evaluate`` and ``experiment`` (``dgmp.evaluate.JUDGES``; named here so that
@@ -138,6 +138,7 @@ def check_model_fits(m, model_path, task: str, scenes) -> None:
     ------
     ValueError
     """
+    from dgmp import features
     from dgmp.scene import TASK_TOOL
 
     if m.tool != TASK_TOOL[task]:
@@ -146,7 +147,7 @@ def check_model_fits(m, model_path, task: str, scenes) -> None:
                          f"task (tool {m.tool}); the scenes are of task {task!r} (tool "
                          f"{TASK_TOOL[task]})")
     for name, sc in scenes:
-        missing = [k for k in m.landmarks if k not in sc.landmarks]
+        missing = [k for k in features.scene_landmarks(m.landmarks) if k not in sc.landmarks]
         if missing:
             raise ValueError(f"{name}: landmarks: lacks {missing}, which the model "
                              f"{model_path} was learned with")

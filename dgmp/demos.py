@@ -269,8 +269,8 @@ DEFAULT_SEED = {"sugar": 0, "cleaning": 0}
 """Seeds of the committed sets ``data/demos/sugar`` and ``data/demos/cleaning``."""
 MAX_TILT = np.radians(10.0)
 """Largest spoon tilt (hand-to-tip vector from horizontal) accepted while carrying, radians."""
-MAX_TRAY_TILT = np.radians(12.0)
-"""Largest angle of the tray normal from vertical accepted while carrying, radians."""
+MAX_BOWL_TILT = np.radians(12.0)
+"""Largest angle of the spoon-bowl normal from vertical accepted while carrying, radians."""
 MAX_TOWEL_HEIGHT = 0.01
 """Largest distance of the towel point from the table top accepted while wiping, metres."""
 MIN_CLEARANCE = 0.002
@@ -565,7 +565,7 @@ def _sugar_draw(scene, checker, rng, rate):
     pause_at = rng.integers(3)                               # where the demonstrator pauses
     pause = rng.uniform(0.3, 0.8)
     # tol=0: always run the iterations (solve_ik stops on the point error alone, which would
-    # leave a pure roll of the tray about the handle undone).
+    # leave a pure roll of the spoon bowl about the handle undone).
     ik = dict(up_weight=0.1, iters=25, tol=0.0)
     rec = _Recorder(robot.REST_Q, rate)
     rec.hold(d(0.3, 0.8), "rest")
@@ -585,7 +585,7 @@ def _sugar_draw(scene, checker, rng, rate):
     if pause_at == 2:
         rec.hold(pause, "carry")
     # Over the cup first, then roll: the roll (column 5) starts 40% into the stage, so the
-    # grains leave the tray only once it has (nearly) stopped moving sideways.
+    # grains leave the spoon bowl only once it has (nearly) stopped moving sideways.
     way = np.stack([K["above_cup"], K["pour"]])
     rec.path(_spoon_targets, way, d(1.1, 1.5) * (1.6 if slow == 2 else 1.0), "spoon", "pour",
              lag={5: 0.4}, **ik)
@@ -651,10 +651,10 @@ def _check(task: str, scene, t, Q, phases, checker, world) -> None:
         raise _Rejected(f"PyBullet: contact at t = {t[np.argmax(contact)]:.2f} s")
     if task == "sugar":
         m = _phase_mask(t, phases["carry"])
-        tilt, tray = spoon_tilt(Q[m]), tray_tilt(Q[m])
-        if tilt.max() >= MAX_TILT or tray.max() >= MAX_TRAY_TILT:
-            raise _Rejected(f"carry: spoon tilt {np.degrees(tilt.max()):.1f} deg, tray normal "
-                            f"{np.degrees(tray.max()):.1f} deg from vertical")
+        tilt, normal = spoon_tilt(Q[m]), bowl_normal_tilt(Q[m])
+        if tilt.max() >= MAX_TILT or normal.max() >= MAX_BOWL_TILT:
+            raise _Rejected(f"carry: spoon tilt {np.degrees(tilt.max()):.1f} deg, spoon-bowl normal "
+                            f"{np.degrees(normal.max()):.1f} deg from vertical")
     else:
         m = _phase_mask(t, phases["wipe"])
         dz = robot.tool_points(Q[m], "towel")[:, 0, 2] - scene.table.height
@@ -686,8 +686,8 @@ def spoon_tilt(Q) -> np.ndarray:
     return np.abs(np.arcsin(np.clip(d[:, 2] / np.linalg.norm(d, axis=1), -1.0, 1.0)))
 
 
-def tray_tilt(Q) -> np.ndarray:
-    """Angle of the spoon tray's normal (the tool z axis) from vertical.
+def bowl_normal_tilt(Q) -> np.ndarray:
+    """Angle of the spoon bowl's normal (the tool z axis) from vertical.
 
     Parameters
     ----------
@@ -735,8 +735,8 @@ def demonstrate(task: str, scene, rng, name: str = "demo", attempts: int = ATTEM
     """One synthetic kinesthetic demonstration of a task in a scene.
 
     Sugar (Sec. 4): from the rest pose, reach above the bowl with the spoon tipped down, dip
-    the tray into the bowl, scoop it up level, carry it level to above the cup at a random
-    height and route, roll the tray over the cup to pour, hold, roll back and return to rest.
+    the spoon bowl into the bowl, scoop it up level, carry it level to above the cup at a random
+    height and route, roll the spoon bowl over the cup to pour, hold, roll back and return to rest.
     Cleaning: reach above the start of the S-shaped wipe, lower the towel onto the table, wipe
     the S with the towel point on the table top, lift and return to rest.
 
@@ -753,8 +753,8 @@ def demonstrate(task: str, scene, rng, name: str = "demo", attempts: int = ATTEM
 
     A draw is kept only if the recorded demonstration passes every check: joint limits, no
     contact (fast checker at every sample and between samples, then PyBullet at every sample),
-    and for sugar the spoon tilt below :data:`MAX_TILT` and the tray normal within
-    :data:`MAX_TRAY_TILT` of vertical during the carry, for cleaning the towel point within
+    and for sugar the spoon tilt below :data:`MAX_TILT` and the spoon-bowl normal within
+    :data:`MAX_BOWL_TILT` of vertical during the carry, for cleaning the towel point within
     :data:`MAX_TOWEL_HEIGHT` of the table top during the wipe.  Otherwise the next draw is tried.
 
     Parameters

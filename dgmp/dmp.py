@@ -17,7 +17,7 @@ The method, as implemented here
    build a task from a sequence of primitives in the same way, each with its own goal).
 2. **Task space** (Pastor et al. run the DMPs on the end-effector pose and map to joints by
    inverse kinematics).  The state of a segment's DMP is the pose of the spoon: the position
-   of its *control point* (default :data:`CONTROL_POINT`, the centre of the tray, where the
+   of its *control point* (default :data:`CONTROL_POINT`, the centre of the spoon bowl, where the
    sugar is and the part that passes closest to an obstacle) and the orientation of the tool
    frame, as a quaternion.  Position: ``movement_primitives.dmp.DMP`` with three dimensions;
    orientation: ``CartesianDMP`` (Ude et al. 2014's quaternion DMP; only its orientation part
@@ -50,11 +50,11 @@ The method, as implemented here
    mesh), not points: each is the point obstacle at its surface point nearest to the control
    point, recomputed at every integration step, and the terms of several obstacles add.  The
    term acts on the control point's position only: the orientation DMP keeps the demonstrated
-   orientation (a level tray while carrying) whatever the detour, and nothing steers the rest
+   orientation (a level spoon while carrying) whatever the detour, and nothing steers the rest
    of the spoon or the arm (Pastor et al.'s term acts on the end effector alone).  The bowl and
    the cup are landmarks the demonstrations dealt with, not obstacles.
 6. **Joints.**  The spoon poses become targets of the tracked tool points (hand and tip) and
-   of the tray normal (``robot.solve_ik``'s ``up``), solved in one batched damped-least-squares
+   of the spoon-bowl normal (``robot.solve_ik``'s ``up``), solved in one batched damped-least-squares
    call within the joint limits, seeded at every slot with the model's mean joint trajectory
    and pulled weakly toward it (``posture_weight``: a rest posture resolving the redundancy,
    here the demonstrated posture of that slot), the pull dropped for the last iterations so
@@ -93,7 +93,7 @@ from time import perf_counter
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dgmp import robot
+from dgmp import features, robot
 from dgmp.mcrrm import Plan, trajectory_cost
 
 __all__ = ["STEP_FUNCTION", "SUBSTEPS", "PHASE_LANDMARKS", "CONTROL_POINT", "DMPOptions",
@@ -117,8 +117,8 @@ the scoop, the cup for the pour).  A phase not listed, or whose landmark the mod
 the landmark in whose frame the demonstrations agree best at the phase's end."""
 
 CONTROL_POINT = np.array([0.086, 0.0, 0.0])
-"""Point of the spoon the position DMP moves, in the tool frame, metres: the centre of the tray
-(the tray floor spans x = 0.064..0.108 in the tool frame, ``robot._SPOON_SHAPES``)."""
+"""Point of the spoon the position DMP moves, in the tool frame, metres: the centre of the spoon bowl
+(the spoon bowl floor spans x = 0.064..0.108 in the tool frame, ``robot._SPOON_SHAPES``)."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ class DMPOptions:
     ik_tol : float
         Largest tracked-point error the inverse kinematics may leave at any slot, metres, > 0.
     up_weight : float
-        Weight of the tray-normal residual in the inverse kinematics (``robot.solve_ik``).
+        Weight of the spoon-bowl-normal residual in the inverse kinematics (``robot.solve_ik``).
     ik_iters : int
         Iterations of the inverse kinematics, >= 1 (then 30 more without the posture term).
     posture_weight : float
@@ -556,7 +556,8 @@ def learn_skill(model, demos, options: DMPOptions = DMPOptions()) -> Skill:
         a, b = cuts[k], cuts[k + 1]
         lm = landmark_of.get(names[k])
         if lm not in model.landmarks:                      # where the demos agree best at the end
-            lm = model.landmarks[int(np.argmin([np.trace(c[b]) for c in point_blocks]))]
+            scene = [j for j, n in enumerate(model.landmarks) if n not in features.ROBOT_LANDMARKS]
+            lm = model.landmarks[scene[int(np.argmin([np.trace(point_blocks[j][b]) for j in scene]))]]
         p_loc = np.empty((N, b - a + 1, 3))
         q_loc = np.empty((N, b - a + 1, 4))
         for i, d in enumerate(ordered):
@@ -688,7 +689,7 @@ def tool_targets(p: np.ndarray, R: np.ndarray, tool: str, control_point) -> tupl
     targets : ndarray, shape (n, P, 3)
         World positions of the tool's tracked points.
     up : ndarray, shape (n, 3)
-        Tool z axis (the tray normal for the spoon).
+        Tool z axis (the spoon-bowl normal for the spoon).
     """
     local = robot.get_tool(tool).points - np.asarray(control_point, float)   # (P, 3)
     targets = p[:, None, :] + np.einsum("nij,pj->npi", R, local)

@@ -582,7 +582,7 @@ def task_poses(scene: Scene) -> dict[str, list[list]]:
       then 3.5 cm above the rim (the demonstrations' lift), 1.5 cm off centre either way;
     * ``approach``: tip 3 cm above the cup's rim over its centre, level; then 4 or 6 cm above
       the rim, 1.5 cm off centre either way (the tip still over the cup's opening);
-    * ``pour``: tip 2.5 cm above the cup's rim, level handle, the tray rolled 70 degrees
+    * ``pour``: tip 2.5 cm above the cup's rim, level handle, the spoon bowl rolled 70 degrees
       either way (as :func:`dgmp.tasks.example_poses`); then rolled 80 or 90 degrees, 4 cm
       above the rim, 1 cm off centre either way.
     """
@@ -617,7 +617,7 @@ def task_poses(scene: Scene) -> dict[str, list[list]]:
 
 
 class _LevelCollision:
-    """``in_collision`` that also rejects a tilted tray (normal beyond ``tol`` from vertical)."""
+    """``in_collision`` that also rejects a tilted spoon (normal beyond ``tol`` from vertical)."""
 
     def __init__(self, checker: Checker, tol: float):
         self.checker, self.cos_tol = checker, float(np.cos(tol))
@@ -665,7 +665,7 @@ def feasibility(scene: Scene, samples: int = FEASIBILITY_SAMPLES, seed: int = 0,
     3. a long-budget search connects them in order, rest -> dip -> lift -> approach -> pour ->
        rest: RRT-Connect (:func:`dgmp.baselines.plan_rrt_connect`) with ``samples`` samples per
        segment, collision-checked every :data:`CHECK_STEP` rad by the fast checker; the carry
-       from lift to approach must keep the tray level (normal within :data:`LEVEL_TOL` of
+       from lift to approach must keep the spoon bowl level (normal within :data:`LEVEL_TOL` of
        vertical) at every checked configuration, or the sugar would spill.
 
     No learned model is involved: the poses are defined by the task relative to the bowl and
@@ -722,7 +722,7 @@ def feasibility(scene: Scene, samples: int = FEASIBILITY_SAMPLES, seed: int = 0,
     used = 0
     for a, b, coll, edges in segments:
         # RRT-Connect's default step for free motion; a tenth of a radian inside the thin
-        # level-tray region, where a long step would leave it.
+        # level-spoon region, where a long step would leave it.
         d_max = 0.1 if coll is level_coll else None
         problem = PlanningProblem(robot.LOWER, robot.UPPER, np.stack([poses[a], poses[b]]),
                                   np.tile(np.eye(6), (2, 1, 1)), _Unit(), coll, edges)

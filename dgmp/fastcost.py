@@ -150,14 +150,16 @@ def _landmark_residual(Rcat, Ro, mean_l, W_l, K_hat):  # pragma: no cover (compi
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
-       r, dk):  # pragma: no cover (compiled)
+def _h(q, tm, c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g,
+       c_l, r, dk):  # pragma: no cover (compiled)
     """H(q, tm) of one configuration q (D,) whose cosines and sines are c, s (D,); r (D,) and
-    dk (3P,) are scratch. The tool points are walked in scalars (an array would be stored at
-    every step)."""
+    dk (n,) are scratch. The tool points are walked in scalars (an array would be stored at
+    every step); Δ holds the world points (when there are scene landmarks), then the points as
+    they were after walk step ``torso_step`` (the torso frame; none when it is -1)."""
     D = q.shape[0]
     P = hand_points.shape[0]
-    n = 3 * P
+    n = A.shape[1]
+    nw = n - 3 * P if torso_step >= 0 else n  # world block: 0 or 3P entries
     for i in range(D):
         r[i] = q[i] - mean_j[tm, i]
     h = 0.0                                   # rᵀ W r from the upper triangle: W is symmetric
@@ -185,9 +187,15 @@ def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g,
                 x += origin[st, 0]
                 y += origin[st, 1]
                 z += origin[st, 2]
-            dk[3 * p] = x - K_hat[tm, 3 * p]
-            dk[3 * p + 1] = y - K_hat[tm, 3 * p + 1]
-            dk[3 * p + 2] = z - K_hat[tm, 3 * p + 2]
+                if st == torso_step:          # the point in the torso frame
+                    i = nw + 3 * p
+                    dk[i] = x - K_hat[tm, i]
+                    dk[i + 1] = y - K_hat[tm, i + 1]
+                    dk[i + 2] = z - K_hat[tm, i + 2]
+            if nw > 0:
+                dk[3 * p] = x - K_hat[tm, 3 * p]
+                dk[3 * p + 1] = y - K_hat[tm, 3 * p + 1]
+                dk[3 * p + 2] = z - K_hat[tm, 3 * p + 2]
         hl = 0.0                              # c + 2 gᵀΔ + ΔᵀAΔ (landmark_quadratic)
         for i in range(n):
             acc = 0.5 * A[tm, i, i] * dk[i] + 2.0 * g[tm, i]
@@ -199,7 +207,7 @@ def _h(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g,
 
 
 @njit(cache=True, nogil=True)
-def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
+def h_sum(Q, t, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
     """H(θ, t) for each configuration: the joint term plus every landmark term (Eq. (H)).
 
     Parameters
@@ -212,13 +220,17 @@ def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l
         Tracked tool points in the hand (``r_gripper``) frame, metres.
     joint, plane, origin
         The chain walk of :func:`dgmp.robot.point_chain`.
+    torso_step : int
+        The walk step after which a walked point is in the torso frame
+        (``dgmp.robot.walk_steps("torso") - 1``), or -1 without a torso landmark.
     mean_j : ndarray, shape (T, 6)
         Joint means θ̂_t, radians.
     W_j : ndarray, shape (T, 6, 6)
         Joint-block weights, symmetric.
     A, K_hat, g, c_l
-        The landmark terms as one quadratic per slot (:func:`landmark_quadratic`; (T, 0, 0),
-        (T, 0), (T, 0), (T,) without landmarks).
+        The landmark terms as one quadratic per slot in Δ = [K(θ) - K̂_t, K_torso(θ) - x̂_t^torso]
+        (n = 3P per part present): the scene landmarks' (:func:`landmark_quadratic`), then the
+        torso's (A its weight, g 0); (T, 0, 0), (T, 0), (T, 0), (T,) without landmarks.
 
     Returns
     -------
@@ -233,14 +245,14 @@ def h_sum(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l
         for i in range(D):
             c[i] = np.cos(Q[m, i])
             s[i] = np.sin(Q[m, i])
-        out[m] = _h(Q[m], t[m], c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
-                    g, c_l, r, dk)
+        out[m] = _h(Q[m], t[m], c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j,
+                    A, K_hat, g, c_l, r, dk)
     return out
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, joint, plane,
-                origin, mean_j, W_j, A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
+                origin, torso_step, mean_j, W_j, A, K_hat, g, c_l, out):  # pragma: no cover (compiled)
     """out[e] for the edges lo <= e < hi, from X1[i1[e]] to X2[i2[e]] (see :func:`edge_sums`)."""
     D = X1.shape[1]
     q = np.empty(D)
@@ -273,7 +285,7 @@ def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, 
                     s[i] = s[i] * cd[i] + c[i] * sd[i]
                     c[i] = ci
             acc += _h(q, t1[e] + (j if dt > 0 else 0), c, s, hand_points, joint, plane, origin,
-                      mean_j, W_j, A, K_hat, g, c_l, r, dk) + add
+                      torso_step, mean_j, W_j, A, K_hat, g, c_l, r, dk) + add
         if at_end:
             acc += last[b]
         out[e] = acc
@@ -281,7 +293,7 @@ def _edge_block(lo, hi, X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, 
 
 @njit(cache=True, nogil=True, parallel=True)
 def edge_sums(X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, joint, plane, origin,
-              mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
+              torso_step, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
     """Σ (H + add) over the interpolated terms of many edges (the edge cost of Sec. 3.2.2).
 
     Edge e with t2 > t1 has the terms ``x1 + (j / (t2 - t1)) (x2 - x1)`` at slot t1 + j,
@@ -316,8 +328,8 @@ def edge_sums(X1, X2, i1, i2, t1, t2, add, last, last_t, hand_points, joint, pla
     blocks = max(1, min(64, E // 256))
     for b in prange(blocks):
         _edge_block(b * E // blocks, (b + 1) * E // blocks, X1, X2, i1, i2, t1, t2, add, last,
-                    last_t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
-                    out)
+                    last_t, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat,
+                    g, c_l, out)
     return out
 
 
@@ -369,14 +381,15 @@ def joint_bound_sums(X1, X2, t1, t2, tau, S0, S1, S2, B0, B1, C0, floor):  # pra
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _linearize(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l, GN,
-               grad, r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)
+def _linearize(q, tm, c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat,
+               g, c_l, GN, grad, r, v, dv, dk, Jk, AJ):  # pragma: no cover (compiled)
     """H(q, tm), returned, with its Gauss-Newton matrix written to GN (D, D) and half its
     gradient to grad (D,) (see :func:`gauss_newton`); c, s (D,) are the cosines and sines of
-    q; r (D,), v (3,), dv (D, 3), dk (3P,), Jk and AJ (3P, D) are scratch."""
+    q; r (D,), v (3,), dv (D, 3), dk (n,), Jk and AJ (n, D) are scratch (Δ as in :func:`_h`)."""
     D = q.shape[0]
     P = hand_points.shape[0]
     n = A.shape[1]
+    nw = n - 3 * P if torso_step >= 0 else n
     S = joint.shape[0]
     for i in range(D):
         r[i] = q[i] - mean_j[tm, i]
@@ -406,10 +419,17 @@ def _linearize(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K
                     dv[j, ia], dv[j, ib] = -v[ib], v[ia]
                 for a in range(3):
                     v[a] += origin[st, a]
-            for a in range(3):
-                dk[3 * p + a] = v[a] - K_hat[tm, 3 * p + a]
-                for k in range(D):
-                    Jk[3 * p + a, k] = dv[k, a]
+                if st == torso_step:          # torso frame: the hip's derivative not yet taken
+                    for a in range(3):
+                        i = nw + 3 * p + a
+                        dk[i] = v[a] - K_hat[tm, i]
+                        for k in range(D):
+                            Jk[i, k] = dv[k, a]
+            if nw > 0:
+                for a in range(3):
+                    dk[3 * p + a] = v[a] - K_hat[tm, 3 * p + a]
+                    for k in range(D):
+                        Jk[3 * p + a, k] = dv[k, a]
         hl = 0.0
         for i in range(n):                    # A Δ + g: half the gradient in K
             acc = g[tm, i]
@@ -435,7 +455,8 @@ def _linearize(q, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K
 
 
 @njit(cache=True, nogil=True)
-def gauss_newton(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
+def gauss_newton(Q, t, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g,
+                 c_l):  # pragma: no cover (compiled)
     """H with its Gauss-Newton matrix and gradient, for each configuration (the guiding path's
     Levenberg-Marquardt steps, :mod:`dgmp.guide`).
 
@@ -472,6 +493,6 @@ def gauss_newton(Q, t, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
         for i in range(D):
             c[i] = np.cos(Q[m, i])
             s[i] = np.sin(Q[m, i])
-        h[m] = _linearize(Q[m], t[m], c, s, hand_points, joint, plane, origin, mean_j, W_j, A,
-                          K_hat, g, c_l, GN[m], grad[m], r, v, dv, dk, Jk, AJ)
+        h[m] = _linearize(Q[m], t[m], c, s, hand_points, joint, plane, origin, torso_step, mean_j,
+                          W_j, A, K_hat, g, c_l, GN[m], grad[m], r, v, dv, dk, Jk, AJ)
     return GN, grad, h

@@ -48,7 +48,8 @@ def _solve(M, b, x):  # pragma: no cover (compiled)
 
 @njit(cache=True, nogil=True, parallel=True)
 def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, hand_points,
-                  joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l):  # pragma: no cover (compiled)
+                  joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g,
+                  c_l):  # pragma: no cover (compiled)
     """Projected Levenberg-Marquardt on each slot (steps 1-4 of the :mod:`dgmp.guide` docstring).
 
     Parameters
@@ -95,8 +96,8 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
         for i in range(D):
             c[i] = np.cos(x[i])
             s[i] = np.sin(x[i])
-        h = _h(x, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
-               r, dk)
+        h = _h(x, tm, c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat,
+               g, c_l, r, dk)
         mu = mu0
         fresh = True                          # c, s are of x (else of a refused trial)
         for it in range(max_iter):
@@ -104,8 +105,8 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
                 for i in range(D):
                     c[i] = np.cos(x[i])
                     s[i] = np.sin(x[i])
-            _linearize(x, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat, g, c_l,
-                       GN, grad, r, v, dv, dk, Jk, AJ)
+            _linearize(x, tm, c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j, A,
+                       K_hat, g, c_l, GN, grad, r, v, dv, dk, Jk, AJ)
             for i in range(D):                # the active set (projected Newton)
                 free[i] = not ((x[i] <= lower[i] + eps and grad[i] > 0.0)
                                or (x[i] >= upper[i] - eps and grad[i] < 0.0))
@@ -124,8 +125,8 @@ def lm_iterations(X, t, lower, upper, max_iter, tol, mu0, mu_min, mu_max, eps, h
                 trial[i] = min(max(x[i] + step[i], lower[i]), upper[i]) if ok else x[i]
                 c[i] = np.cos(trial[i])
                 s[i] = np.sin(trial[i])
-            new = _h(trial, tm, c, s, hand_points, joint, plane, origin, mean_j, W_j, A, K_hat,
-                     g, c_l, r, dk)
+            new = _h(trial, tm, c, s, hand_points, joint, plane, origin, torso_step, mean_j, W_j,
+                     A, K_hat, g, c_l, r, dk)
             fresh = new < h
             if fresh:
                 for i in range(D):

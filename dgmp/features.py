@@ -8,9 +8,13 @@ A demonstration's feature trajectory stacks, per time sample,
   landmark-to-world pose (``landmark2world``) and x the tool points in the world frame.
 
 The paper writes the same map as ``x^(j) = R_ji (x^(1) - o_ji)`` with its ``R_ji`` the
-world-to-landmark rotation and ``x^(1)`` the points relative to the robot's torso (landmark 1).
-Here the robot's base is fixed at the world origin, so world coordinates play the role of the
-torso frame, and the ``chair`` landmark (the seat under the robot) is the robot-fixed landmark.
+world-to-landmark rotation and ``x^(1)`` the points relative to the robot's torso, "explicitly
+defined to be a landmark" (landmark 1). Ours is the ``torso`` landmark of
+:data:`ROBOT_LANDMARKS`: the Nao's torso frame, which leans with the hip pitch, so its pose is
+the configuration's own (:func:`dgmp.robot.tool_points` with ``frame="torso"``), not sensed in
+the scene. The scene landmarks (``chair``, ``bowl``, ``cup``, ``table``) are sensed poses; the
+robot's base is fixed at the world origin, so the ``chair`` (the seat under the robot) is the
+robot-fixed one.
 
 For the sugar task the tool points are the hand point and the spoon tip (a 6-D vector per
 landmark: hand x, y, z, then tip x, y, z); for table cleaning the towel point (3-D). The
@@ -31,8 +35,59 @@ from scipy.spatial.transform import Rotation
 
 from dgmp import robot
 
-__all__ = ["landmark_frames", "to_local", "to_world", "feature_blocks", "motion_features",
+__all__ = ["ROBOT_LANDMARKS", "scene_landmarks", "scene_frames", "landmark_points",
+           "landmark_frames", "to_local", "to_world", "feature_blocks", "motion_features",
            "spoon_tilt", "level_section", "longest_run"]
+
+
+ROBOT_LANDMARKS = ("torso",)
+"""Landmarks on the robot: frames that move with the configuration, not sensed in a scene.
+``torso`` is the Nao's torso frame (:data:`dgmp.robot.LINK_NAMES`), the paper's landmark 1."""
+
+
+def scene_landmarks(names: Sequence[str]) -> tuple[str, ...]:
+    """The names among ``names`` whose poses come from the scene (not :data:`ROBOT_LANDMARKS`)."""
+    return tuple(n for n in names if n not in ROBOT_LANDMARKS)
+
+
+def scene_frames(landmarks: Mapping, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`landmark_frames` of the scene landmarks among ``names`` (:func:`scene_landmarks`);
+    arrays of shape (0, 3, 3) and (0, 3) when there are none."""
+    names = scene_landmarks(names)
+    if not names:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    return landmark_frames(landmarks, names)
+
+
+def landmark_points(q: np.ndarray, names: Sequence[str], R: np.ndarray, o: np.ndarray,
+                    tool: str) -> np.ndarray:
+    """The tracked tool points in the frame of each named landmark.
+
+    Parameters
+    ----------
+    q : ndarray, shape (N, 6)
+        Configurations, radians.
+    names : sequence of str
+        Landmarks, in feature order; robot landmarks (:data:`ROBOT_LANDMARKS`) are placed by
+        the configuration itself.
+    R, o : ndarray, shape (S, 3, 3) and (S, 3)
+        Landmark-to-world poses of the scene landmarks among ``names``, in their order
+        (:func:`scene_frames`).
+    tool : str
+        Tool whose points are tracked.
+
+    Returns
+    -------
+    ndarray, shape (N, M, P, 3)
+        ``out[n, j, p]``: point p of configuration n in landmark j's frame, metres.
+    """
+    q = np.asarray(q, float)
+    world = robot.tool_points(q, tool)                                   # K(θ), (N, P, 3)
+    in_scene = iter(range(len(R)))
+    scene = to_local(world, R, o) if len(R) else None
+    out = [robot.tool_points(q, tool, frame=n) if n in ROBOT_LANDMARKS else scene[:, next(in_scene)]
+           for n in names]
+    return np.stack(out, axis=1) if out else np.zeros((len(q), 0) + world.shape[1:])
 
 
 def landmark_frames(landmarks: Mapping, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -171,7 +226,8 @@ def motion_features(q: np.ndarray, landmarks: Mapping, names: Sequence[str],
     landmarks : mapping of str to Pose
         The landmark poses sensed in that demonstration.
     names : sequence of str
-        Landmarks to use, in order (e.g. ``("chair", "bowl", "cup")``).
+        Landmarks to use, in order (e.g. ``("torso", "chair", "bowl", "cup")``); the robot
+        landmarks (:data:`ROBOT_LANDMARKS`) need no pose in ``landmarks``.
     tool : str
         Tool whose tracked points are used (``"spoon"`` or ``"towel"``).
 
@@ -186,8 +242,8 @@ def motion_features(q: np.ndarray, landmarks: Mapping, names: Sequence[str],
         raise ValueError(f"q: expected shape (T, {len(robot.JOINT_NAMES)}), got {q.shape}")
     if tool not in robot.TOOLS:
         raise ValueError(f"tool: expected one of {sorted(robot.TOOLS)}, got {tool!r}")
-    R, o = landmark_frames(landmarks, names)
-    local = to_local(robot.tool_points(q, tool), R, o)       # (T, M, P, 3)
+    R, o = scene_frames(landmarks, names)
+    local = landmark_points(q, names, R, o, tool)            # (T, M, P, 3)
     return np.concatenate([q, local.reshape(len(q), -1)], axis=1)   # X^E = [X^(0), X^(j)...]
 
 

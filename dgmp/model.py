@@ -72,7 +72,8 @@ import numpy as np
 
 from dgmp import align, features, robot
 
-__all__ = ["LearnOptions", "TaskModel", "CostMetric", "learn", "phase_slots", "MODEL_FORMAT"]
+__all__ = ["LearnOptions", "TaskModel", "CostMetric", "default_landmarks", "learn", "phase_slots",
+           "MODEL_FORMAT"]
 
 MODEL_FORMAT = "dgmp-task-model/1"
 """Marker stored in every model file; :meth:`TaskModel.load` refuses files without it."""
@@ -85,8 +86,9 @@ class LearnOptions:
     Attributes
     ----------
     landmarks : tuple of str or None
-        Landmarks used as local frames, in order; None uses every landmark of the first
-        demonstration (in the order of its sidecar).
+        Landmarks used as local frames, in order; None uses the robot's ``torso``
+        (:data:`dgmp.features.ROBOT_LANDMARKS`, the paper's landmark 1) followed by every
+        landmark of the first demonstration (in the order of its sidecar).
     max_rounds : int
         Maximum rounds of the alignment loop, the Euclidean round included (Sec. 3.1.2,
         "loop until the result converges").
@@ -138,7 +140,8 @@ class TaskModel:
     tool : str
         Tool whose points are tracked (``"spoon"`` or ``"towel"``).
     landmarks : tuple of str
-        Landmark names, one feature block each after the joint-angle block.
+        Landmark names, one feature block each after the joint-angle block; robot landmarks
+        (:data:`dgmp.features.ROBOT_LANDMARKS`) among them move with the configuration.
     mean : ndarray, shape (T, D)
         ``[θ̂_t, x̂_t^(1), ..., x̂_t^(M)]``, the means per aligned time slot (radians, then
         metres in each landmark's frame); ``D = 6 + 3 P M``.
@@ -221,7 +224,7 @@ class TaskModel:
         ----------
         scene : Scene or mapping of str to Pose
             A scene (its ``landmarks`` are used) or the landmark poses themselves; must hold
-            every landmark of the model.
+            every scene landmark of the model (the robot's torso is placed by θ).
 
         Returns
         -------
@@ -368,17 +371,20 @@ class CostMetric:
     ----------
     model : TaskModel
     landmarks : mapping of str to Pose
-        Landmark poses in the execution scene; must contain every landmark of the model.
+        Landmark poses in the execution scene; must contain every scene landmark of the model
+        (all but :data:`dgmp.features.ROBOT_LANDMARKS`, whose frames follow θ).
 
     Attributes
     ----------
     model : TaskModel
     T : int
         Number of time slots; valid t are 0 .. T-1.
-    R : ndarray, shape (M, 3, 3)
-        Landmark-to-world rotations in the execution scene, in the model's landmark order.
-    o : ndarray, shape (M, 3)
-        Landmark origins in the execution scene, metres.
+    scene_landmarks : tuple of str
+        The model's landmarks placed by the scene, in the model's order.
+    R : ndarray, shape (S, 3, 3)
+        Their landmark-to-world rotations in the execution scene.
+    o : ndarray, shape (S, 3)
+        Their origins in the execution scene, metres.
 
     Raises
     ------
@@ -387,12 +393,13 @@ class CostMetric:
     """
 
     def __init__(self, model: TaskModel, landmarks: Mapping):
-        missing = [n for n in model.landmarks if n not in landmarks]
+        self.scene_landmarks = features.scene_landmarks(model.landmarks)
+        missing = [n for n in self.scene_landmarks if n not in landmarks]
         if missing:
-            raise ValueError(f"scene landmarks: the model needs {list(model.landmarks)}, "
+            raise ValueError(f"scene landmarks: the model needs {list(self.scene_landmarks)}, "
                              f"the scene lacks {missing}")
         self.model = model
-        self.R, self.o = features.landmark_frames(landmarks, model.landmarks)
+        self.R, self.o = features.scene_frames(landmarks, model.landmarks)
         self.T = model.T
         self._blocks = model.blocks
         self._n_points = len(robot.TOOLS[model.tool].points)
@@ -416,8 +423,8 @@ class CostMetric:
 
     def _local_points(self, Q: np.ndarray) -> np.ndarray:
         """Tool points of each configuration in each landmark frame, (N, M, 3P)."""
-        pts = robot.tool_points(Q, self.model.tool)                          # K(θ), (N, P, 3)
-        return features.to_local(pts, self.R, self.o).reshape(len(Q), len(self.model.landmarks), -1)
+        local = features.landmark_points(Q, self.model.landmarks, self.R, self.o, self.model.tool)
+        return local.reshape(len(Q), len(self.model.landmarks), -1)
 
     def residuals(self, Q: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
         """Per-block residuals ``feature(θ) - mean_t``.
@@ -432,7 +439,8 @@ class CostMetric:
         Returns
         -------
         list of ndarray, each shape (N, d_k)
-            ``θ - θ̂_t`` (radians), then ``R_jᵀ (K(θ) - o_j) - x̂_t^(j)`` (metres) per landmark.
+            ``θ - θ̂_t`` (radians), then ``R_jᵀ (K(θ) - o_j) - x̂_t^(j)`` (metres) per landmark
+            (for the torso, ``(R_j, o_j)`` the torso's pose at θ).
         """
         Q, t = self._check(Q, t)
         return self._residuals(Q, t)
@@ -489,25 +497,42 @@ class CostMetric:
     # (tests/test_model.py), one compiled loop per configuration (dgmp.fastcost).
     def _kernel_args(self) -> tuple:
         """The arrays of :func:`dgmp.fastcost.h_sum` after Q and t, built once and cached: the
-        chain walk, the joint block's means (T, 6) and weights (T, 6, 6), and the landmark
-        blocks as one quadratic per slot (:func:`dgmp.fastcost.landmark_quadratic`); weights
-        symmetrised (the kernels read their upper triangles)."""
+        chain walk and the step after which a walked point is in the torso frame (-1 without
+        a torso landmark), the joint block's means (T, 6) and weights (T, 6, 6), and the
+        landmark blocks as one quadratic per slot (:func:`dgmp.fastcost.landmark_quadratic`):
+        the scene landmarks' in the world tool points, then the torso's in the torso-frame
+        points; weights symmetrised (the kernels read their upper triangles)."""
         args = self.__dict__.get("_fast")
         if args is None:
             from . import fastcost
-            M, P = len(self.model.landmarks), self._n_points
+            names, P = self.model.landmarks, self._n_points
+            scene = [j for j, n in enumerate(names) if n not in features.ROBOT_LANDMARKS]
+            torso = [j for j, n in enumerate(names) if n == "torso"]
+            M, T = len(scene), self.T
             mean = self.model.mean
             sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
             tool = robot.get_tool(self.model.tool)
-            W_l = (np.stack(sym[1:], axis=1) if M
-                   else np.zeros((len(mean), 0, 3 * P, 3 * P)))
-            quadratic = fastcost.landmark_quadratic(
-                self.R.transpose(1, 0, 2).reshape(3, 3 * M),
-                np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
-                mean[:, self._blocks[0].stop:].reshape(len(mean), M, 3 * P), W_l)
+            local_mean = mean[:, self._blocks[0].stop:].reshape(T, len(names), 3 * P)
+            parts = []                           # (A, K̂, g, c) of each block of Δ
+            if M:
+                parts.append(fastcost.landmark_quadratic(
+                    self.R.transpose(1, 0, 2).reshape(3, 3 * M),
+                    np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
+                    local_mean[:, scene], np.stack([sym[1 + j] for j in scene], axis=1)))
+            if torso:                            # already in its own frame: A = W, K̂ = x̂, g = 0
+                j = torso[0]
+                parts.append((sym[1 + j], local_mean[:, j], np.zeros((T, 3 * P)), np.zeros(T)))
+            n = 3 * P * len(parts)
+            A = np.zeros((T, n, n))
+            for k, part in enumerate(parts):
+                A[:, 3 * P * k:3 * P * (k + 1), 3 * P * k:3 * P * (k + 1)] = part[0]
+            K_hat = np.concatenate([p[1] for p in parts], axis=1) if parts else np.zeros((T, 0))
+            g = np.concatenate([p[2] for p in parts], axis=1) if parts else np.zeros((T, 0))
+            c = sum(p[3] for p in parts) if parts else np.zeros(T)
             args = (np.ascontiguousarray(tool.points @ tool.mount.T), *robot.point_chain(),
+                    robot.walk_steps("torso") - 1 if torso else -1,
                     np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],
-                    *(np.ascontiguousarray(a) for a in quadratic))
+                    *(np.ascontiguousarray(a, dtype=float) for a in (A, K_hat, g, c)))
             self._fast = args
         return args
 
@@ -597,7 +622,8 @@ class CostMetric:
         list of (r, J)
             ``r`` (N, d_k) the residual of :meth:`residuals`, ``J`` (N, d_k, 6) its derivative
             with respect to θ: the identity for the joint block, ``R_jᵀ ∂K/∂θ`` for landmark j
-            (metres per radian). ``H = Σ_k rᵀ W_k r`` and ``∇H = 2 Σ_k Jᵀ W_k r``.
+            (metres per radian; for the torso the derivative of the torso-frame points).
+            ``H = Σ_k rᵀ W_k r`` and ``∇H = 2 Σ_k Jᵀ W_k r``.
         """
         Q, t = self._check(Q, t)
         res = self._residuals(Q, t)
@@ -606,8 +632,12 @@ class CostMetric:
         eye = np.broadcast_to(np.eye(Q.shape[1]), (n, Q.shape[1], Q.shape[1]))
         out = [(res[0], eye)]
         Jp = J.reshape(n, P, 3, -1)
-        for j, r in enumerate(res[1:]):
-            Jl = np.einsum("ba,npbk->npak", self.R[j], Jp)                   # R_jᵀ ∂K/∂θ
+        in_scene = iter(range(len(self.R)))
+        for name, r in zip(self.model.landmarks, res[1:]):
+            if name in features.ROBOT_LANDMARKS:
+                out.append((r, robot.tool_points_jacobian(Q, self.model.tool, frame=name)))
+                continue
+            Jl = np.einsum("ba,npbk->npak", self.R[next(in_scene)], Jp)       # R_jᵀ ∂K/∂θ
             out.append((r, Jl.reshape(n, 3 * P, -1)))
         return out
 
@@ -641,12 +671,20 @@ class CostMetric:
         -------
         ndarray, shape (T, M, P, 3)
             ``R_j x̂_t^(j) + o_j`` (Sec. 3.1.2), metres: where each landmark's model wants the
-            tool points at each slot.
+            tool points at each slot; the torso placed at the mean configuration θ̂_t.
         """
         m = self.model
         local = np.stack([m.mean[:, b] for b in self._blocks[1:]], axis=1)
-        return features.to_world(local.reshape(m.T, len(m.landmarks), self._n_points, 3),
-                                 self.R, self.o)
+        local = local.reshape(m.T, len(m.landmarks), self._n_points, 3)
+        out = np.empty_like(local)
+        in_scene = [j for j, n in enumerate(m.landmarks) if n not in features.ROBOT_LANDMARKS]
+        if in_scene:
+            out[:, in_scene] = features.to_world(local[:, in_scene], self.R, self.o)
+        for j, name in enumerate(m.landmarks):
+            if name in features.ROBOT_LANDMARKS:
+                F = robot.fk(m.joint_mean, m.tool).frame(name)                 # (T, 4, 4)
+                out[:, j] = np.einsum("tab,tpb->tpa", F[:, :3, :3], local[:, j]) + F[:, None, :3, 3]
+        return out
 
 
 def _check_demos(demos: Sequence, names: Sequence[str], tool: str) -> None:
@@ -667,12 +705,21 @@ def _check_demos(demos: Sequence, names: Sequence[str], tool: str) -> None:
             raise ValueError(f"{label}: field 't' has shape {t.shape}, expected ({len(q)},)")
         if not np.all(np.diff(t) > 0):
             raise ValueError(f"{label}: field 't' is not strictly increasing")
-        missing = [n for n in names if n not in d.landmarks]
+        missing = [n for n in features.scene_landmarks(names) if n not in d.landmarks]
         if missing:
             raise ValueError(f"{label}: landmarks {missing} missing (has {sorted(d.landmarks)})")
         demo_tool = getattr(d, "tool", tool)
         if demo_tool != tool:
             raise ValueError(f"{label}: tool {demo_tool!r} differs from {tool!r}")
+
+
+def default_landmarks(demos: Sequence) -> tuple[str, ...]:
+    """The landmarks :func:`learn` uses when ``LearnOptions.landmarks`` is None: the robot's
+    torso (:data:`dgmp.features.ROBOT_LANDMARKS`), then the sensed landmarks of the first
+    demonstration in the order of its sidecar, e.g. ``("torso", "chair", "bowl", "cup")``."""
+    if not demos:
+        raise ValueError("demos: no demonstrations")
+    return features.ROBOT_LANDMARKS + features.scene_landmarks(demos[0].landmarks)
 
 
 def learn(demos: Sequence, options: LearnOptions = LearnOptions(), tool: str | None = None,
@@ -709,7 +756,7 @@ def learn(demos: Sequence, options: LearnOptions = LearnOptions(), tool: str | N
     tool = tool or demos[0].tool
     if tool not in robot.TOOLS:
         raise ValueError(f"tool: expected one of {sorted(robot.TOOLS)}, got {tool!r}")
-    names = tuple(options.landmarks) if options.landmarks is not None else tuple(demos[0].landmarks)
+    names = tuple(options.landmarks) if options.landmarks is not None else default_landmarks(demos)
     if not names:
         raise ValueError("landmarks: no landmarks to learn from (options.landmarks is empty and "
                          "the first demonstration has none)")

@@ -41,16 +41,16 @@ Choices the paper leaves open
   on the planned segment, so the timed trajectory is sampled at exactly dt and never leaves the
   checked segments.
 * **Acceleration.** A roadmap path is piecewise linear, and at the demonstrated pace its
-  velocity can jump at a node: on the canister case sugar-01 the spoon tip went from 0.07 to
-  0.73 m/s within 0.07 s (about 10 m/s², a g), and 26 of 30 grains flew off a level tray.
+  velocity can jump at a node: on a canister case the spoon tip went from 0.07 to 0.73 m/s
+  within 0.07 s (about 10 m/s², a g), enough to throw grains off a level spoon.
   No robot controller executes such steps, and the paper does not say how its plans were
   timed. With ``tool=`` (as the experiments run), :func:`timed_trajectory` therefore stretches
   its steps until the tool points' velocity changes by at most :data:`MAX_TOOL_ACCEL` =
   3 m/s², from rest to rest (:func:`limit_tool_acceleration`): just above the demonstrator's
   own peak (1.7-2.9 m/s² in the committed demonstrations, smoothed over 0.2 s; 0.4-0.6 m/s²
-  while carrying; tested) and well below the 5.9 m/s² at which a grain slides on a level tray
-  (friction 0.6). It only slows the execution down; the path and the order of events are the
-  plan's. On sugar-01 the same 80,000-sample plan then delivers all 30 grains.
+  while carrying; tested) and below the 3.9 m/s² at which a grain slides on a level spoon
+  (μ g, μ = 0.4, ``dgmp.sim.SPOON_FRICTION`` times ``GRAIN_FRICTION``). It only slows the
+  execution down; the path and the order of events are the plan's.
 * **Stopping rule.** The paper budgets 100,000 samples per plan. That stays the maximum
   (``samples=``, ``dgmp plan --samples``), but MC-RRM and PRM stop as soon as the best cost
   fell by at most :data:`CONVERGE_RTOL` = 1% over the last :data:`CONVERGE_WINDOW` = 10,000
@@ -62,16 +62,16 @@ Choices the paper leaves open
   late, when the roadmap finds a better way around the obstacle, and no window rule can
   foresee that.
 * **Stopping only a plausible plan.** A window rule alone stops on a plateau, and the worst
-  plateau is a roadmap whose only connection skips a part of the task: on the canister case
-  sugar-01 the first solution (4,000 samples) jumps in one edge from the carry to after the
-  pour, costs 3.0 million against 18,500 at 100,000 samples, and the 10,000-sample window
-  stopped it there (it spilled). So the rule may only stop a plan whose cost is at most
-  :func:`stop_threshold`: the guiding path's cost (a lower bound of every plan's cost: each
-  slot's term is at least the guide's minimum) plus T · D, with D the dimension of the
-  model's features (24 for the sugar model). D is the expected value of H at a configuration
-  drawn from the learned Gaussians, so the threshold admits any plan that is, on average over
-  its slots, as likely under the model as a typical demonstration; a plan above it runs on to
-  the sample budget. ``converge_below=None`` drops the condition.
+  plateau is a roadmap whose only connection skips a part of the task (one edge from the carry
+  to after the pour, on a canister case): its cost is orders of magnitude above a converged
+  plan's, and a window rule alone can stop there. So the rule may only stop a plan whose cost is
+  at most :func:`stop_threshold`: the guiding path's cost (a lower bound of every plan's cost:
+  each slot's term is at least the guide's minimum) plus T · D, with D the dimension of the
+  model's features (30 for the sugar model: 6 joint angles and 6 coordinates per landmark). D is
+  the expected value of H at a configuration drawn from the learned Gaussians, so the threshold
+  admits any plan that is, on average over its slots, as likely under the model as a typical
+  demonstration; a plan above it runs on to the sample budget. ``converge_below=None`` drops the
+  condition.
 * **Method ``"mcrrm-repair"`` (ours, beyond the paper).** MC-RRM with the time-monotone
   alignment ``time_rule="parent"`` (``dgmp.mcrrm``, chapter 9) from the guiding path repaired
   around the obstacles (:func:`repaired_problem`, ``dgmp.repair``). The paper's ``"mcrrm"`` is

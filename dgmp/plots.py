@@ -645,6 +645,13 @@ def checker_agreement(ref_contact, fast_contact, ref_clearance=None, fast_cleara
 _XYZ_COLORS = ("#1f4fd1", "#2e9d3a", "#d62728")   # x blue, y green, z red (Fig. 3's red vertical)
 
 
+def _default_landmark(model) -> str:
+    """The landmark a figure draws when none is named: the table, else the first scene landmark."""
+    from dgmp import features
+
+    return "table" if "table" in model.landmarks else features.scene_landmarks(model.landmarks)[0]
+
+
 def _landmark_block(model, landmark):
     """Column slice of ``landmark``'s feature block in the model's stacked feature vector."""
     if landmark not in model.landmarks:
@@ -684,7 +691,7 @@ def figure3(model, landmark=None, point=-1, section=None) -> Figure:
     from dgmp import robot
 
     if landmark is None:
-        landmark = "table" if "table" in model.landmarks else model.landmarks[0]
+        landmark = _default_landmark(model)
     block = _landmark_block(model, landmark)
     n_points = len(robot.TOOLS[model.tool].points)
     p = range(n_points)[point]
@@ -755,7 +762,7 @@ def alignment_figure(demos, model, joints=None, landmark=None, point=-1) -> Figu
         span = np.ptp(model.joint_mean, axis=0)
         joints = tuple(int(j) for j in np.sort(np.argsort(span)[-2:]))
     if landmark is None:
-        landmark = "table" if "table" in model.landmarks else model.landmarks[0]
+        landmark = _default_landmark(model)
     block = _landmark_block(model, landmark)
     p = range(len(robot.TOOLS[model.tool].points))[point]
     zcol = block.start + 3 * p + 2

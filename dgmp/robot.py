@@ -886,14 +886,48 @@ def point_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Computed once; the arrays are read-only.
     """
     parent, origin, joint, plane = frame_chain()
-    walk, link = [], LINK_NAMES.index("r_gripper")
-    while link >= 0:
-        walk.append(link)
-        link = parent[link]
+    walk = _walk_links()
     out = (joint[walk], plane[walk], origin[walk])
     for a in out:
         a.setflags(write=False)                           # cached: shared by every caller
     return out
+
+
+def _walk_links() -> list[int]:
+    """Links of :func:`point_chain`'s walk, from the hand to the base (indices of LINK_NAMES)."""
+    parent = [c[1] for c in _CHAIN]
+    walk, link = [], LINK_NAMES.index("r_gripper")
+    while link >= 0:
+        walk.append(link)
+        link = parent[link]
+    return walk
+
+
+def walk_steps(frame: str = "world") -> int:
+    """How many steps of :func:`point_chain`'s walk bring a hand-frame point into ``frame``.
+
+    After the step of link L a walked point is in the frame of L's parent; the whole walk
+    (``"world"``) ends in the world frame.
+
+    Parameters
+    ----------
+    frame : str
+        ``"world"`` or a link of the walk above the hand: ``"torso"``, ``"hip"``,
+        ``"RShoulder"``, ... (:data:`LINK_NAMES`).
+
+    Returns
+    -------
+    int
+        The number of steps S_f; the point is in ``frame`` after steps 0 .. S_f - 1.
+    """
+    walk = _walk_links()
+    if frame == "world":
+        return len(walk)
+    if frame not in LINK_NAMES or LINK_NAMES.index(frame) not in walk[1:]:
+        raise ValueError(f"frame: expected 'world' or one of "
+                         f"{[LINK_NAMES[k] for k in walk[1:]]}, got {frame!r}")
+    parent = [c[1] for c in _CHAIN]
+    return next(s + 1 for s, link in enumerate(walk) if parent[link] == LINK_NAMES.index(frame))
 
 
 @functools.lru_cache(maxsize=None)
@@ -925,7 +959,7 @@ def frame_chain() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return out
 
 
-def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
+def _points_in_world(Q: np.ndarray, local: np.ndarray, steps: int | None = None) -> np.ndarray:
     """World positions of points fixed in the ``r_gripper`` (hand) frame, without link frames.
 
     The chain is walked backward from the hand to the base: a point v in a link frame is
@@ -939,6 +973,9 @@ def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
         Joint angles, radians.
     local : ndarray, shape (P, 3)
         Points in the ``r_gripper`` frame, metres.
+    steps : int, optional
+        Stop after this many steps of the walk (:func:`walk_steps`): the points in that link's
+        frame; default the whole walk, the world frame.
 
     Returns
     -------
@@ -947,7 +984,7 @@ def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
     """
     cos, sin = np.cos(Q.T), np.sin(Q.T)                   # (6, N)
     v = [local[:, a, None] for a in range(3)]             # coordinates, each (P, 1) then (P, N)
-    for joint, (i, k), origin in zip(*point_chain()):
+    for joint, (i, k), origin in list(zip(*point_chain()))[:steps]:
         if joint >= 0:                                    # v <- Rot(q_joint) v
             c, s = cos[joint], sin[joint]
             v[i], v[k] = c * v[i] - s * v[k], s * v[i] + c * v[k]
@@ -960,8 +997,8 @@ def _points_in_world(Q: np.ndarray, local: np.ndarray) -> np.ndarray:
     return out
 
 
-def tool_points(Q, tool="spoon") -> np.ndarray:
-    """Tracked tool points in the world frame.
+def tool_points(Q, tool="spoon", frame: str = "world") -> np.ndarray:
+    """Tracked tool points in the world frame, or in the frame of a link (e.g. the torso).
 
     Computed without building link frames (:func:`_points_in_world`); equal to
     ``fk(Q, tool).points`` to rounding (``tests/test_robot.py``).
@@ -972,6 +1009,9 @@ def tool_points(Q, tool="spoon") -> np.ndarray:
         Joint angles, radians.
     tool : str or Tool
         ``"spoon"`` (hand point, spoon tip) or ``"towel"`` (towel bottom).
+    frame : str
+        ``"world"``, or a link between the base and the hand (:func:`walk_steps`): the points
+        in that link's frame, ``R_Lᵀ (x - o_L)``.
 
     Returns
     -------
@@ -980,7 +1020,7 @@ def tool_points(Q, tool="spoon") -> np.ndarray:
     """
     Q = as_batch(Q)
     tool = get_tool(tool)
-    return _points_in_world(Q, tool.points @ tool.mount.T)  # tool frame -> r_gripper frame
+    return _points_in_world(Q, tool.points @ tool.mount.T, walk_steps(frame))  # tool -> hand frame
 
 
 def _joint_axes(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -991,13 +1031,15 @@ def _joint_axes(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return axes, F[:, :, :3, 3]
 
 
-def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
+def tool_points_jacobian(Q, tool="spoon", frame: str = "world") -> np.ndarray:
     """Analytic Jacobian of the tracked tool points with respect to the joints.
 
     For revolute joint j with world axis a_j through o_j, a point p moves as
     dp/dq_j = a_j x (p - o_j); every tracked point is downstream of all six
     joints.  Axes and joint positions come straight from :func:`chain_columns`
-    (no 4 x 4 frames).
+    (no 4 x 4 frames).  In a link's frame (``frame``, see :func:`tool_points`) the
+    rows are ``R_Lᵀ dp/dq_j`` for the joints between that link and the hand and zero
+    for the joints nearer the base, which move the points and the frame alike.
 
     Parameters
     ----------
@@ -1005,6 +1047,8 @@ def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
         Joint angles, radians.
     tool : str or Tool
         The held tool.
+    frame : str
+        ``"world"`` or a link of :func:`walk_steps`.
 
     Returns
     -------
@@ -1026,6 +1070,16 @@ def tool_points_jacobian(Q, tool="spoon") -> np.ndarray:
         J[:, :, 0, j] = (a[1] * lever[:, 2] - a[2] * lever[:, 1]).T   # a_j x (p - o_j)
         J[:, :, 1, j] = (a[2] * lever[:, 0] - a[0] * lever[:, 2]).T
         J[:, :, 2, j] = (a[0] * lever[:, 1] - a[1] * lever[:, 0]).T
+    if frame != "world":
+        walk_steps(frame)                                              # checks the name
+        L = LINK_NAMES.index(frame)
+        Cf = cols[L][0]                                               # the frame's axes (3, 3, N)
+        J = np.einsum("ain,npik->npak", Cf, J)                        # R_Lᵀ dp/dq
+        ancestors, link = set(), L
+        while link >= 0:
+            ancestors.add(link)
+            link = _CHAIN[link][1]
+        J[..., [j for j, link in enumerate(_JOINT_LINK) if link in ancestors]] = 0.0
     return J.reshape(n, 3 * P, len(JOINT_NAMES))
 
 
@@ -1178,7 +1232,7 @@ def covering_spheres(shape, overshoot: float = 1e-3) -> tuple[np.ndarray, np.nda
     return _cover_box(shape, tuple(counts))
 
 
-# The spoon is covered by the grids of the earlier box-tray spoon, which the
+# The spoon is covered by the grids of the earlier box-shaped spoon, which the
 # bowl and neck lie inside: a row of 11 spheres along the handle and a 4 x 3
 # grid over the envelope x 0.064-0.108, |y| <= 0.016, z -0.002-0.008 (tests
 # check that they contain every shape).  They pass the bowl's hull by up to

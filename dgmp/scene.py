@@ -294,7 +294,7 @@ class Vessel:
 
 
 # A sugar bowl and a cup sized for a 58 cm robot: the bowl (12.4 cm across the
-# rim, 4.5 cm deep) is wide enough for the 3.2 x 4.4 cm spoon tray to dip in.
+# rim, 4.5 cm deep) is wide enough for the 3.2 x 4.4 cm spoon bowl to dip in.
 BOWL = Vessel("bowl", np.array([
     (0.0, 0.0), (0.040, 0.0), (0.062, 0.045), (0.058, 0.045), (0.0365, 0.005), (0.0, 0.005)]))
 """The sugar bowl: base radius 4 cm, rim radius 6.2 cm, 4.5 cm tall, 4 mm wall."""

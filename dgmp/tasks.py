@@ -21,7 +21,7 @@ elbow give redundancy, and that the S-shaped wipe is in reach, all within the
 joint limits and without collisions (fast checker and PyBullet).
 
 Helpers: :func:`spoon_targets` turns a spoon pose (tip, heading, pitch,
-roll) into tracked-point targets and a tray normal; :func:`solve_free_ik`
+roll) into tracked-point targets and a spoon-bowl normal; :func:`solve_free_ik`
 runs :func:`dgmp.robot.solve_ik` from several starts and keeps the clearest
 collision-free solution; :func:`example_poses` gives one scoop, carry and pour
 configuration.  Angles are radians.
@@ -156,7 +156,7 @@ def wipe_curve(scene: Scene, n: int = 100, length: float = 0.16, width: float = 
 
 
 def spoon_targets(tip, heading: float, pitch: float = 0.0, roll: float = 0.0):
-    """Tracked-point targets and tray normal for a spoon pose given by its tip and angles.
+    """Tracked-point targets and spoon-bowl normal for a spoon pose given by its tip and angles.
 
     Parameters
     ----------
@@ -168,15 +168,15 @@ def spoon_targets(tip, heading: float, pitch: float = 0.0, roll: float = 0.0):
     pitch : float
         Tip-down angle of the handle below horizontal, radians (0 = level).
     roll : float
-        Rotation of the tray about the handle, radians; positive tilts the
-        tray normal toward the right of the heading (pouring to that side).
+        Rotation of the spoon bowl about the handle, radians; positive tilts the
+        spoon-bowl normal toward the right of the heading (pouring to that side).
 
     Returns
     -------
     points : ndarray, shape (2, 3)
         Targets of the hand point and the tip, metres.
     up : ndarray, shape (3,)
-        Target direction of the tray normal (the tool's z axis).
+        Target direction of the spoon-bowl normal (the tool's z axis).
     """
     tip = np.asarray(tip, float)
     ch, sh, cp, sp = np.cos(heading), np.sin(heading), np.cos(pitch), np.sin(pitch)
@@ -256,7 +256,7 @@ def example_poses(scene: Scene, checker, rng=None) -> dict[str, np.ndarray]:
     * ``carry``: the tip 10 cm above the table half-way from the bowl to the
       cup, the spoon level (headings 20-60 degrees);
     * ``pour``: the tip 8.5 cm above the cup's base (2.5 cm over its rim),
-      the handle level and the tray rolled 70 degrees (headings 30-80).
+      the handle level and the spoon bowl rolled 70 degrees (headings 30-80).
 
     Parameters
     ----------
@@ -314,7 +314,10 @@ SUGAR_BLOCKING_SPOTS = {"jar": (0.284, -0.008), "canister": (0.259, 0.0)}
 
 Made by ``dgmp.experiment.blocking_spots(model, demos)`` from the demonstrations in
 ``data/demos/sugar`` (:func:`blocking_spot` on their mean, blocking the carry while the dip and
-the pour stay free).  The tall canister can stand across the carry just beyond the bowl-cup
+the pour stay free), with the model learned on the sensed landmarks (chair, bowl, cup): the
+committed case sets were drawn around these spots before the torso joined the model's landmarks.
+With the torso the aligned mean moves the jar's spot by 8 mm, to (0.290, -0.013); the spots
+stay as they were, so the case sets are the ones the planners were developed and reported on.  The tall canister can stand across the carry just beyond the bowl-cup
 line; the low jar cannot block the carry anywhere without also blocking the dip or the pour
 (the level spoon passes over it; only the forearm, on the robot's side of the line, comes
 low), so its spot blocks the rest of the route, the return to rest, just beyond the line.
@@ -657,12 +660,12 @@ SUGAR_APPROACH = np.array([-0.010, 0.0, 0.085])
 """Spoon tip above the bowl before dipping, in the bowl frame (x along the heading), metres."""
 SUGAR_DIP = np.array([-0.005, 0.0, 0.025])
 """Spoon tip at the bottom of the dip, bowl frame (x along the heading), metres: 2 cm above the
-bowl's floor, which the tray's collision spheres cannot come closer to."""
+bowl's floor, which the spoon bowl's collision spheres cannot come closer to."""
 SUGAR_SCOOP = ((np.array([0.000, 0.0, 0.040]), np.radians(20.0)),
                (np.array([0.005, 0.0, 0.055]), np.radians(10.0)),
                (np.array([0.005, 0.0, 0.080]), 0.0))
 """The scoop: tip positions (bowl frame, x along the heading) and handle pitches after the dip;
-the tray comes up level, its floor 3.5 cm above the rim."""
+the spoon bowl comes up level, its floor 3.5 cm above the rim."""
 SUGAR_ABOVE_CUP = np.array([-0.010, 0.0, 0.100])
 """Level spoon tip above the cup at the end of the carry, cup frame (x along the heading)."""
 SUGAR_POUR = np.array([0.022, -0.028, 0.090])
@@ -678,7 +681,7 @@ def _heading_offset(offset, heading) -> np.ndarray:
 
 
 def spoon_pose_targets(P):
-    """Vectorised :func:`spoon_targets`: tracked-point targets and tray normals of spoon poses.
+    """Vectorised :func:`spoon_targets`: tracked-point targets and spoon-bowl normals of spoon poses.
 
     Parameters
     ----------
@@ -690,7 +693,7 @@ def spoon_pose_targets(P):
     points : ndarray, shape (N, 2, 3)
         Targets of the hand point and the tip, metres.
     up : ndarray, shape (N, 3)
-        Target tray normals (the tool's z axis).
+        Target spoon-bowl normals (the tool's z axis).
     """
     P = np.atleast_2d(np.asarray(P, float))
     tip, h, p, r = P[:, :3], P[:, 3], P[:, 4], P[:, 5]
@@ -708,11 +711,11 @@ def sugar_keyframes(scene: Scene, bowl_heading: float, cup_heading: float, pour_
                     pour_roll: float = np.radians(-105.0)) -> dict[str, np.ndarray]:
     """Spoon poses of one sugar demonstration, relative to the bowl and the cup.
 
-    ``approach`` (tip above the bowl, pitched down), ``dip`` (tray in the bowl below the rim),
-    ``scoop1``, ``scoop2``, ``lift`` (the scoop: the tray comes up level out of the bowl),
+    ``approach`` (tip above the bowl, pitched down), ``dip`` (the spoon bowl in the sugar bowl below the rim),
+    ``scoop1``, ``scoop2``, ``lift`` (the scoop: the spoon bowl comes up level out of the bowl),
     ``carry`` (a level via point between bowl and cup: the carrying height and the lateral route
     offset, the high-variance parts), ``above_cup`` (level over the cup) and ``pour`` (over the
-    cup, the tray rolled about the handle).
+    cup, the spoon bowl rolled about the handle).
 
     Parameters
     ----------
@@ -730,7 +733,7 @@ def sugar_keyframes(scene: Scene, bowl_heading: float, cup_heading: float, pour_
     carry_offset : array_like, shape (2,)
         Horizontal offset of the via point from the middle of the bowl-cup line, metres.
     pour_roll : float
-        Roll of the tray while pouring, radians (negative pours to the left of the heading).
+        Roll of the spoon bowl while pouring, radians (negative pours to the left of the heading).
 
     Returns
     -------

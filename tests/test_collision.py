@@ -71,7 +71,7 @@ def test_clearance_bounds_pybullet_distance_from_below():
     assert np.all(fast[apart] <= ref[apart] + 1e-6)
     near = apart & (ref < 0.04)
     # covering overshoot: a few millimetres, up to 13 mm past the spoon bowl's thin rim (the
-    # spoon's spheres cover the envelope of the earlier box tray, robot._spoon_cover)
+    # spoon's spheres cover the envelope of the earlier box-shaped spoon, robot._spoon_cover)
     assert np.median(ref[near] - fast[near]) < 0.003
     assert np.all(fast[near] > ref[near] - 0.014)
     assert np.all(fast[~apart] < checker.margin)

@@ -227,7 +227,7 @@ def test_committed_sets_have_the_papers_counts_and_landmarks(sugar, cleaning):
 
 
 def test_carry_keeps_the_spoon_level_while_its_height_varies(sugar):
-    """During every carry the tilt stays below 10 deg (tray upright) while carrying heights spread by > 4 cm."""
+    """During every carry the tilt stays below 10 deg (spoon bowl upright) while carrying heights spread by > 4 cm."""
     heights = []
     for d in sugar:
         m = _phase(d, "carry")
@@ -237,21 +237,21 @@ def test_carry_keeps_the_spoon_level_while_its_height_varies(sugar):
         assert np.hypot(*(tip[0, :2] - bowl[:2])) < 0.03           # starts above the bowl
         assert np.hypot(*(tip[-1, :2] - cup[:2])) < 0.04           # ends above the cup
         assert np.degrees(demos.spoon_tilt(d.q[m]).max()) < 10.0
-        assert np.degrees(demos.tray_tilt(d.q[m]).max()) < 12.0
+        assert np.degrees(demos.bowl_normal_tilt(d.q[m]).max()) < 12.0
         heights.append(demos.carry_height(d))
         assert tip[:, 2].min() - tasks.TABLE.height < heights[-1] < tip[:, 2].max() - tasks.TABLE.height
     assert np.ptp(heights) > 0.04
 
 
 def test_spoon_dips_into_the_bowl_and_tips_over_the_cup(sugar):
-    """Each sugar demonstration dips the tip below the bowl's rim and rolls the tray past 90 deg over the cup."""
+    """Each sugar demonstration dips the tip below the bowl's rim and rolls the spoon bowl past 90 deg over the cup."""
     for d in sugar:
         tip = robot.tool_points(d.q, "spoon")[:, 1]
         bowl = d.landmarks["bowl"].position
         inside = np.hypot(*(tip[:, :2] - bowl[:2]).T) < 0.04
         assert np.any(inside & (tip[:, 2] < bowl[2] + 0.03))
         m = _phase(d, "pour")
-        assert np.degrees(demos.tray_tilt(d.q[m]).max()) > 90.0
+        assert np.degrees(demos.bowl_normal_tilt(d.q[m]).max()) > 90.0
         cup = d.landmarks["cup"].position
         assert np.hypot(*(tip[m][-1, :2] - cup[:2])) < 0.045
 
@@ -401,7 +401,7 @@ def test_a_demonstration_delivers_the_sugar(sugar):
     assert r.cup_fraction >= 0.8 and r.spilled == 0
 
 
-def test_grains_stay_in_a_level_tray_and_spill_from_a_tipped_one(sugar):
+def test_grains_stay_in_a_level_spoon_and_spill_from_a_tipped_one(sugar):
     """Held level, or rolled 5 deg mid-carry, the spoon keeps the sugar; rolled past 60 deg it spills."""
     d = sugar[1]
     m = _phase(d, "carry")
@@ -412,12 +412,12 @@ def test_grains_stay_in_a_level_tray_and_spill_from_a_tipped_one(sugar):
     with sim.World(_scene_of(d)) as world:
         hold = sim.simulate_sugar(world, t, np.repeat(d.q[k][None], 100, axis=0), 0.0, settle=0.5)
         assert hold.in_spoon == hold.n_grains == len(sim.spoon_fill())
-        # The wrist (about the forearm axis) rolls the tray in the middle of the carry.
+        # The wrist (about the forearm axis) rolls the spoon bowl in the middle of the carry.
         out = {}
         for amp in (5.0, 75.0, 120.0):
             q = d.q.copy()
             q[:, 5] = np.clip(q[:, 5] + np.radians(amp) * bump, robot.LOWER[5], robot.UPPER[5])
-            out[amp] = (np.degrees(demos.tray_tilt(q[m]).max()),
+            out[amp] = (np.degrees(demos.bowl_normal_tilt(q[m]).max()),
                         sim.simulate_sugar(world, d.t, q, d.phases["scoop"][1]))
     tilt, r = out[5.0]
     assert tilt < 10 and r.spilled == 0 and r.cup_fraction >= 0.8
@@ -460,7 +460,7 @@ def test_sugar_keyframes_sit_where_the_task_says():
     # pouring, the tip reaches over the cup's rim (within 1 cm of it) and stays above it
     assert np.hypot(*(k["pour"][:2] - cup[:2])) < cup_v.radius + 0.01
     assert k["pour"][2] > cup[2] + cup_v.height
-    assert abs(k["pour"][5]) > np.radians(60)                                # the tray rolled over
+    assert abs(k["pour"][5]) > np.radians(60)                                # the spoon bowl rolled over
     assert k["above_cup"][4] == 0.0 and k["above_cup"][5] == 0.0              # level above the cup
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dgmp import demos as demos_mod
-from dgmp import dmp, experiment, mcrrm, planning, robot, tasks
+from dgmp import dmp, experiment, features, mcrrm, planning, robot, tasks
 from dgmp import model as model_mod
 from dgmp.scene import Obstacle, Pose
 
@@ -67,7 +67,7 @@ def test_rollout_without_obstacles_is_the_demonstrated_motion(learned):
     ds, m, skill = learned
     scene = tasks.nominal_scene("sugar")
     mean = {k: Pose(np.mean([d.landmarks[k].position for d in ds], axis=0))
-            for k in m.landmarks}                      # all demonstration quaternions: identity
+            for k in features.scene_landmarks(m.landmarks)}  # demonstration quaternions: identity
     assert all(np.allclose(d.landmarks[k].quaternion, [0, 0, 0, 1]) for d in ds for k in mean)
     scene = replace(scene, landmarks=mean)
     start = (mean[skill.segments[0].landmark].position + skill.segments[0].demo_p[0],

@@ -237,8 +237,10 @@ def test_the_guiding_path_in_the_empty_scene_succeeds_without_a_spilled_grain(gu
 @pytest.mark.parametrize("judge", ["fast", "reference"])
 def test_an_injected_60_degree_tilt_mid_carry_spills(guide_run, judge):
     """The same path with the spoon rolled 60 degrees (past the level spoonful's measured
-    spilling tilt, chapter 2) for half a second over the bare table spills, under both judges;
-    the run is cut a second after the tilt, so the reference judge simulates only the carry."""
+    spilling tilt, chapter 2) for half a second between the bowl and the cup spills, under both
+    judges, grains counted where they land (the table or the bowl's outside, 8-10 cm away, or
+    "other" while still falling); the run is cut a second after the tilt, so the reference judge
+    simulates only the carry."""
     from dgmp import sugar
 
     scene, t, q, middle = guide_run
@@ -247,7 +249,8 @@ def test_an_injected_60_degree_tilt_mid_carry_spills(guide_run, judge):
     res = ev.evaluate(scene, t[keep], tilted[keep], judge=judge)
     assert res["scooped"] and not res["collided"], res
     assert res["status"] == "spilled" and res["spilled_grains"] > ev.SPILLED_MAX_GRAINS
-    assert res["spilled_on"].get("table", 0) > 0
+    assert sum(res["spilled_on"].values()) == res["spilled_grains"]
+    assert res["spilled_on"].get("table", 0) + res["spilled_on"].get("bowl", 0) > 0, res
 
 
 # --- feasibility -----------------------------------------------------------------------------

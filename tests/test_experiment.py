@@ -330,12 +330,14 @@ def test_cli_experiment_runs_a_case_file_it_has_never_seen(model, tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(not DEMOS.is_dir(), reason="data/demos/sugar (the demonstrations) not there yet")
 def test_committed_blocking_spots_come_from_the_demonstrations():
-    """SUGAR_BLOCKING_SPOTS is what blocking_spots() finds on the committed demonstrations."""
+    """SUGAR_BLOCKING_SPOTS is what blocking_spots() finds on the committed demonstrations
+    (learned on the sensed landmarks, as when the case sets were drawn)."""
     from dgmp import demos
     from dgmp import model as model_mod
 
     ds = demos.load_demonstrations(DEMOS)
-    spots = ex.blocking_spots(model_mod.learn(ds), ds)
+    sensed = model_mod.LearnOptions(landmarks=("chair", "bowl", "cup"))
+    spots = ex.blocking_spots(model_mod.learn(ds, sensed), ds)
     for preset, xy in tasks.SUGAR_BLOCKING_SPOTS.items():
         assert spots[preset] == pytest.approx(xy, abs=1e-3)
 

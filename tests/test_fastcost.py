@@ -140,23 +140,20 @@ def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_me
 
 
 def test_landmark_quadratic_equals_the_sum_of_the_landmark_forms(sugar_metric):
-    """c + 2 gᵀΔ + ΔᵀAΔ equals Σ_j (B_jᵀK - m_j)ᵀ W_j (B_jᵀK - m_j) at random tool points."""
+    """c + 2 gᵀΔ + ΔᵀAΔ, Δ = [K(θ) - K̂, K_torso(θ) - x̂_torso], equals the landmark terms of
+    CostMetric.terms (scene landmarks and the torso) at random configurations."""
     from dgmp import fastcost
     H = sugar_metric
-    hand, joint, plane, origin, mean_j, W_j, A, K_hat, g, c = H._kernel_args()
-    M, P = len(H.model.landmarks), hand.shape[0]
+    assert "torso" in H.model.landmarks and len(H.scene_landmarks) == len(H.model.landmarks) - 1
+    hand, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g, c = H._kernel_args()
+    assert torso_step == robot.walk_steps("torso") - 1
     rng = np.random.default_rng(4)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, (300, 6))
     t = rng.integers(0, H.T, 300)
-    K = K_hat[t] + rng.normal(0, 0.05, (300, 3 * P))
-    ref = np.zeros(300)
-    W = [0.5 * (w + w.transpose(0, 2, 1)) for w in H.model.weight[1:]]
-    for j in range(M):
-        res = ((K.reshape(300, P, 3) - H.o[j]) @ H.R[j]).reshape(300, 3 * P) \
-            - H.model.mean[t, 6 + 3 * P * j:6 + 3 * P * (j + 1)]          # R_jᵀ (K - o_j) - x̂
-        ref += np.einsum("ni,nik,nk->n", res, W[j][t], res)
-    d = K - K_hat[t]
+    d = np.concatenate([robot.tool_points(Q, "spoon").reshape(300, -1),
+                        robot.tool_points(Q, "spoon", frame="torso").reshape(300, -1)], 1) - K_hat[t]
     got = c[t] + 2 * np.einsum("ni,ni->n", g[t], d) + np.einsum("ni,nik,nk->n", d, A[t], d)
-    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    np.testing.assert_allclose(got, H.terms(Q, t)[:, 1:].sum(1), rtol=1e-12)
     assert np.all(c >= 0) and np.abs(g).max() < 1e-6 * np.abs(A).max()  # K_hat: the minimiser
     # no landmarks: empty arrays, the kernels skip the term
     A0, K0, g0, c0 = fastcost.landmark_quadratic(np.zeros((3, 0)), np.zeros(0),
@@ -193,3 +190,42 @@ def test_gauss_newton_equals_the_sum_over_the_linearised_blocks(sugar_metric):
     np.testing.assert_allclose(g, g_ref, rtol=1e-12, atol=1e-12 * np.abs(g_ref).max())
     np.testing.assert_allclose(np.maximum(h, 0.0), H(Q, t), rtol=1e-12, atol=1e-12 * h.max())
     np.testing.assert_allclose(A, A.transpose(0, 2, 1), rtol=0, atol=1e-12 * np.abs(A).max())
+
+
+@pytest.mark.parametrize("landmarks", [("chair", "bowl", "cup"), ("torso",), ("bowl", "torso")])
+def test_compiled_cost_and_gauss_newton_hold_for_any_landmark_set(landmarks):
+    """Scene landmarks only, the torso only, the torso after a scene landmark: h_sum and
+    gauss_newton equal CostMetric.terms and the linearised blocks (the torso term's Δ and
+    Jacobian are read off the chain walk at the torso frame)."""
+    from dgmp import guide
+    m = model.learn(sugar_demos(np.random.default_rng(0)), model.LearnOptions(landmarks=landmarks))
+    assert m.landmarks == landmarks
+    rng = np.random.default_rng(3)
+    H = m.cost({n: Pose(rng.uniform(-0.3, 0.3, 3), Rotation.random(random_state=rng).as_quat())
+                for n in ("chair", "bowl", "cup")})
+    Q = rng.uniform(robot.LOWER, robot.UPPER, (500, 6))
+    t = rng.integers(0, H.T, 500)
+    ref = H.terms(Q, t).sum(axis=1)
+    np.testing.assert_allclose(H(Q, t), ref, rtol=1e-12, atol=1e-12 * ref.max())
+    A_ref, g_ref = guide._gauss_newton_numpy(H, Q, t)
+    A, g, h = fastcost.gauss_newton(Q, t, *H._kernel_args())
+    np.testing.assert_allclose(A, A_ref, rtol=1e-12, atol=1e-12 * np.abs(A_ref).max())
+    np.testing.assert_allclose(g, g_ref, rtol=1e-12, atol=1e-12 * np.abs(g_ref).max())
+    np.testing.assert_allclose(np.maximum(h, 0.0), ref, rtol=1e-12, atol=1e-12 * ref.max())
+
+
+def test_the_torso_term_ignores_the_hip_and_follows_the_arm(sugar_metric):
+    """The torso landmark moves with HipPitch: leaning the hip alone leaves the torso term as it
+    is (the tool points do not move in the torso frame), an arm joint changes it."""
+    H = sugar_metric
+    k = 1 + H.model.landmarks.index("torso")
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(robot.LOWER, robot.UPPER, (50, 6))
+    t = rng.integers(0, H.T, 50)
+    lean, arm = Q.copy(), Q.copy()
+    lean[:, 0] = rng.uniform(robot.LOWER[0], robot.UPPER[0], 50)
+    arm[:, 3] = np.where(Q[:, 3] + 0.3 <= robot.UPPER[3], Q[:, 3] + 0.3, Q[:, 3] - 0.3)
+    before, leaned = H.terms(Q, t), H.terms(lean, t)
+    np.testing.assert_allclose(leaned[:, k], before[:, k], rtol=1e-12)
+    assert np.all(np.delete(leaned - before, [0, k], axis=1).any(axis=1))   # the scene's move
+    assert np.all(H.terms(arm, t)[:, k] != before[:, k])

@@ -202,11 +202,13 @@ def test_cost_grows_faster_along_low_variance_directions(joint_set):
 
 
 def test_cost_matches_the_world_frame_formula(sugar_set):
-    """Each landmark term equals (K - (R x̂ + o))ᵀ (R Σ Rᵀ)⁻¹ (K - (R x̂ + o)) in the world frame."""
+    """Each landmark term equals (K - (R x̂ + o))ᵀ (R Σ Rᵀ)⁻¹ (K - (R x̂ + o)) in the world frame,
+    (R, o) the scene landmark's pose, or for the torso its pose at θ (forward kinematics)."""
     _, m = sugar_set
+    assert m.landmarks[0] == "torso"
     rng = np.random.default_rng(7)
     scene = {n: Pose(rng.uniform(-0.3, 0.3, 3), Rotation.random(random_state=rng).as_quat())
-             for n in m.landmarks}
+             for n in m.landmarks if n != "torso"}
     H = m.cost(scene)
     t = rng.integers(0, m.T, 40)
     Q = m.joint_mean[t] + 0.1 * rng.normal(size=(40, 6))
@@ -214,11 +216,16 @@ def test_cost_matches_the_world_frame_formula(sugar_set):
     got = H.terms(Q, t)
     dq = Q - m.joint_mean[t]
     np.testing.assert_allclose(got[:, 0], np.einsum("ni,nij,nj->n", dq, m.weight[0][t], dq), rtol=1e-12)
+    torso = robot.fk(Q, "spoon").frame("torso")                     # (40, 4, 4)
     for j, name in enumerate(m.landmarks):
-        R = Rotation.from_quat(scene[name].quaternion).as_matrix()
-        R6 = np.kron(np.eye(2), R)                                  # both points
-        mean_world = m.means[j + 1][t] @ R6.T + np.tile(scene[name].position, 2)
-        cov_world = R6 @ np.linalg.inv(m.weight[j + 1][t]) @ R6.T   # R Σ_reg Rᵀ
+        if name == "torso":
+            R, o = torso[:, :3, :3], torso[:, :3, 3]
+        else:
+            R = np.broadcast_to(Rotation.from_quat(scene[name].quaternion).as_matrix(), (40, 3, 3))
+            o = np.broadcast_to(scene[name].position, (40, 3))
+        R6 = np.einsum("ab,nij->naibj", np.eye(2), R).reshape(40, 6, 6)   # both points
+        mean_world = np.einsum("nij,nj->ni", R6, m.means[j + 1][t]) + np.tile(o, 2)
+        cov_world = R6 @ np.linalg.inv(m.weight[j + 1][t]) @ R6.transpose(0, 2, 1)  # R Σ_reg Rᵀ
         r = K - mean_world
         ref = np.einsum("ni,nij,nj->n", r, np.linalg.inv(cov_world), r)
         np.testing.assert_allclose(got[:, j + 1], ref, rtol=1e-7)
@@ -286,15 +293,20 @@ def test_linearize_jacobians_match_finite_differences(sugar_set):
 
 
 def test_mean_points_world_places_the_local_means(sugar_set):
-    """mean_points_world() is R_j x̂_t^(j) + o_j for every landmark and slot."""
+    """mean_points_world() is R_j x̂_t^(j) + o_j for every landmark and slot (the torso at the
+    mean configuration θ̂_t)."""
     demos, m = sugar_set
     H = m.cost(demos[2].landmarks)
     W = H.mean_points_world()
     assert W.shape == (m.T, len(m.landmarks), 2, 3)
+    torso = robot.fk(m.joint_mean, "spoon").frame("torso")
     for j, name in enumerate(m.landmarks):
-        p = demos[2].landmarks[name]
-        R = Rotation.from_quat(p.quaternion).as_matrix()
-        ref = m.means[j + 1].reshape(m.T, 2, 3) @ R.T + p.position
+        if name == "torso":
+            R, o = torso[:, None, :3, :3], torso[:, None, :3, 3]
+        else:
+            p = demos[2].landmarks[name]
+            R, o = Rotation.from_quat(p.quaternion).as_matrix(), p.position
+        ref = np.einsum("...ab,...b->...a", R, m.means[j + 1].reshape(m.T, 2, 3)) + o
         np.testing.assert_allclose(W[:, j], ref, atol=1e-14)
 
 
@@ -427,10 +439,12 @@ def test_phase_slots_maps_recorded_phases_onto_the_aligned_axis():
 
 
 def test_committed_sugar_model_makes_tilt_far_dearer_than_height_mid_carry():
-    """On the committed demonstrations, mid-carry, a 20 deg tilt costs > 5 x a 3 cm raise.
+    """On the committed demonstrations, mid-carry, a 20 deg tilt costs > 4 x a 3 cm raise at
+    every probed slot and > 10 x at the median one.
 
     The middle half of the recorded carry phase only: at the carry's start the demonstrations
-    still differ in how the spoon leaves the bowl and the ratio falls to about 2 (chapter 3).
+    still differ in how the spoon leaves the bowl and the ratio falls to about 2 (chapter 3);
+    at the first quarter of the carry it is about 5, where the joint term dominates the raise.
     """
     from pathlib import Path
 
@@ -445,6 +459,7 @@ def test_committed_sugar_model_makes_tilt_far_dearer_than_height_mid_carry():
     from dgmp.guide import guiding_path
 
     path = guiding_path(H)                                         # argmin H per slot
+    ratios = []
     for t in np.linspace(a + (b - a) // 4, b - (b - a) // 4, 5).astype(int):
         q0 = path[t]
         hand, tip = robot.tool_points(q0[None], "spoon")[0]
@@ -453,4 +468,6 @@ def test_committed_sugar_model_makes_tilt_far_dearer_than_height_mid_carry():
         base = H(q0[None], t)[0]
         d_tilt = H(min_cost_holding(H, t, np.stack([hand, hand + tilt.apply(tip - hand)]), q0)[None], t)[0] - base
         d_raise = H(min_cost_holding(H, t, np.stack([hand, tip]) + [0, 0, 0.03], q0)[None], t)[0] - base
-        assert d_tilt > 5 * max(d_raise, 0.0), f"slot {t}: tilt {d_tilt:.1f}, raise {d_raise:.1f}"
+        assert d_tilt > 4 * max(d_raise, 0.0), f"slot {t}: tilt {d_tilt:.1f}, raise {d_raise:.1f}"
+        ratios.append(d_tilt / max(d_raise, 1e-9))
+    assert np.median(ratios) > 10, ratios

@@ -281,8 +281,8 @@ def test_lean_tool_points_equal_fk_points(tool):
 
 # --- the spoon's bowl (issue 21) ----------------------------------------------------------------
 
-def test_spoon_bowl_mesh_is_a_closed_shell_inside_the_old_tray_envelope():
-    """The bowl shell is watertight with outward normals, 1 mm thick, and stays where the tray was."""
+def test_spoon_bowl_mesh_is_a_closed_shell_inside_the_old_box_spoon_envelope():
+    """The bowl shell is watertight with outward normals, 1 mm thick, and stays where the spoon bowl was."""
     mesh = robot.spoon_bowl_mesh()
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
     lo, hi = mesh.bounds

@@ -272,11 +272,11 @@ def test_vessel_mesh_is_hollow_and_inside_the_exact_solid(vessel):
     assert exact.sd(np.array([0.0, 0.0, vessel.height / 2])) > 0.015
 
 
-def test_bowl_is_wide_enough_for_the_spoon_tray():
-    """The bowl's opening is wider than the spoon tray and deep enough to dip into."""
+def test_bowl_is_wide_enough_for_the_spoon_bowl():
+    """The bowl's opening is wider than the spoon bowl and deep enough to dip into."""
     rim_inner = BOWL.profile[3, 0]
-    tray_half_diagonal = np.hypot(robot.SPOON_LENGTH - 0.064, 2 * 0.016) / 2
-    assert rim_inner > tray_half_diagonal + 0.025
+    bowl_half_diagonal = np.hypot(robot.SPOON_LENGTH - 0.064, 2 * 0.016) / 2
+    assert rim_inner > bowl_half_diagonal + 0.025
     assert BOWL.height > 0.03
 
 
@@ -366,7 +366,7 @@ def test_spoon_carried_level_from_bowl_to_cup(sugar):
 
 
 def test_spoon_tipped_over_the_cup(sugar):
-    """With the tip above the cup's opening the tray rolls 70 deg to pour, within limits, collision-free."""
+    """With the tip above the cup's opening the spoon bowl rolls 70 deg to pour, within limits, collision-free."""
     sc, checker = sugar
     cup = sc.landmarks["cup"].position
     rng = np.random.default_rng(12)
@@ -420,7 +420,7 @@ def test_wipe_curve_is_on_the_table_and_in_reach():
 
 
 def test_spoon_targets_geometry():
-    """spoon_targets puts the hand a spoon length behind the tip and the tray normal at the given angles."""
+    """spoon_targets puts the hand a spoon length behind the tip and the spoon-bowl normal at the given angles."""
     tip = np.array([0.2, 0.0, 0.3])
     for heading, pitch, roll in ((0.3, 0.0, 0.0), (1.0, 0.5, 0.0), (-0.2, 0.2, 0.9)):
         points, up = tasks.spoon_targets(tip, heading, pitch, roll)
