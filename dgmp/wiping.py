@@ -44,7 +44,7 @@ from dgmp.scene import Scene
 
 __all__ = ["TOWEL_DEPTH", "ON_TABLE_TOL", "TRACK_TOL", "cleaning_checker", "towel_points",
            "towel_heights", "towel_depth_below", "slot_runs", "obstacle_clearance",
-           "WipeReport", "wipe_report"]
+           "WipeReport", "wipe_report", "outcome"]
 
 TOWEL_DEPTH = 0.005
 """How far the towel sphere may be pressed into the table top in a plan, metres."""
@@ -344,3 +344,44 @@ def wipe_report(q, t, scene: Scene, wipe: slice, guide, problem=None, blocked=No
                       max_depth=float(towel_depth_below(q, scene).max()), time_gap=gap,
                       blocked=blocked,
                       tolerance=tolerance, track_tol=track_tol)
+
+
+def outcome(summary: dict, collided: bool, max_depth: float,
+            towel_depth: float = TOWEL_DEPTH) -> str:
+    """What one executed wiping plan did, as a sentence for a chapter to print.
+
+    Parameters
+    ----------
+    summary : dict
+        :meth:`WipeReport.summary` of the plan.
+    collided : bool
+        Whether PyBullet found a contact in its execution (``evaluate.contact_report``).
+    max_depth : float
+        Deepest press of the towel into the table top in the execution, metres.
+    towel_depth : float
+        The checker's allowed press (:data:`TOWEL_DEPTH`), metres.
+
+    Returns
+    -------
+    str
+        E.g. "the towel is on the table at 100% of the wiping slots where the guiding path is
+        free (60% of all); lifted in 1 run (slots 438-518); PyBullet finds no contact; deepest
+        press 0.5 mm (allowed 5 mm)."
+    """
+    free = summary.get("on_table_free_fraction")
+    parts = [f"the towel is on the table at {summary['towel_on_table_fraction']:.0%} of the "
+             f"wiping slots" if free is None else
+             f"the towel is on the table at {free:.0%} of the wiping slots where the guiding path "
+             f"is free ({summary['towel_on_table_fraction']:.0%} of all)"]
+    runs = summary["lifted_runs"]
+    if runs:
+        text = (f"lifted in {len(runs)} run{'s' if len(runs) > 1 else ''} (slots "
+                + ", ".join(f"{a}-{b}" for a, b in runs) + ")")
+        if runs[-1][1] >= summary["wipe_slots"][1]:
+            text += ", the last one until the end of the wipe: the S after it is not wiped"
+        parts.append(text)
+    else:
+        parts.append("never lifted")
+    parts.append("PyBullet finds a contact" if collided else "PyBullet finds no contact")
+    parts.append(f"deepest press {1e3 * max_depth:.1f} mm (allowed {1e3 * towel_depth:g} mm)")
+    return "; ".join(parts) + "."

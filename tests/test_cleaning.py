@@ -125,3 +125,18 @@ def test_plan_avoids_the_bowl_where_the_guide_hits_it(learned):
     rep = wiping.wipe_report(plan.q, plan.t, scene, wipe, guide)
     assert 0 < rep.on_table_fraction <= 1
     assert rep.max_depth <= wiping.TOWEL_DEPTH
+
+
+def test_outcome_sentence_says_what_the_plan_did():
+    """wiping.outcome reads the summary: fractions, lifted runs, a lift to the wipe's end, contact."""
+    s = {"towel_on_table_fraction": 0.46, "on_table_free_fraction": 0.72, "wipe_slots": [265, 588],
+         "lifted_runs": [[300, 310], [414, 588]]}
+    text = wiping.outcome(s, collided=False, max_depth=0.0005)
+    assert "72% of the wiping slots where the guiding path is free (46% of all)" in text
+    assert "2 runs (slots 300-310, 414-588)" in text and "until the end of the wipe" in text
+    assert "no contact" in text and "0.5 mm (allowed 5 mm)" in text
+    s.update(lifted_runs=[[438, 518]], on_table_free_fraction=1.0)
+    text = wiping.outcome(s, collided=True, max_depth=0.001)
+    assert "1 run (slots 438-518)" in text and "end of the wipe" not in text
+    assert "finds a contact" in text
+    assert "never lifted" in wiping.outcome({**s, "lifted_runs": []}, False, 0.0)
