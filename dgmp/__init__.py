@@ -25,6 +25,33 @@ d_max           ``MCRRMOptions.d_max``: the extension step, radians
 
 Conventions: positions in metres, angles in radians, quaternions (x, y, z, w)
 as PyBullet uses them, frames named ``a2b`` / ``p_in_b``.
+
+Engines
+-------
+Each step that has a compiled implementation also has a readable NumPy/SciPy one, and one
+switch, ``engine``, selects between them (:data:`ENGINES`):
+
+* ``"fast"`` (default): the compiled kernels (numba) of :mod:`dgmp.fastcost` (H and its edge
+  sums), :mod:`dgmp.fastguide` (the guiding path's iterations) and :mod:`dgmp.fastcollide`
+  (the collision checker's bounds);
+* ``"reference"``: the NumPy/SciPy definitions only (:meth:`dgmp.model.CostMetric.terms`,
+  :func:`dgmp.guide.lm_iterations_numpy`, ``Checker._bounds_numpy``), no compiled kernel
+  called.
+
+``TaskModel.cost(scene, engine=...)``, ``collision.Checker(scene, engine=...)``,
+``planning.build_problem(..., engine=...)``, ``planning.plan(..., engine=...)``,
+``experiment.run(..., engine=...)`` and ``dgmp plan/experiment --engine`` take it; the tests
+hold the two engines equal (``tests/test_engines.py``).
 """
 
 __version__ = "0.1.0"
+
+ENGINES = ("fast", "reference")
+"""The engines of the cost metric, the guiding path and the collision checker (see above)."""
+
+
+def check_engine(engine) -> str:
+    """``engine`` if it is one of :data:`ENGINES`, else ValueError naming the allowed ones."""
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {list(ENGINES)}, got {engine!r}")
+    return engine

@@ -10,13 +10,14 @@ Method
 ------
 H is a weighted sum of squared residuals, ``H = Σ_k r_kᵀ W_k r_k`` (joint angles, and the tool
 points in each landmark frame), so each slot is a small bounded nonlinear least-squares problem.
-Every slot takes *projected Levenberg-Marquardt* steps (compiled, one loop per slot:
-:func:`dgmp.fastguide.lm_iterations`; :func:`lm_iterations_numpy` is the same in NumPy, all
-slots in one batch):
+Every slot takes *projected Levenberg-Marquardt* steps (:func:`lm_iterations_numpy`, all slots
+in one NumPy batch; with ``H.engine == "fast"`` and no user terms the same rules run compiled,
+one loop per slot, :func:`dgmp.fastguide.lm_iterations`):
 
 1. linearise, ``A = Σ_k J_kᵀ W_k J_k`` (Gauss-Newton Hessian / 2) and ``g = Σ_k J_kᵀ W_k r_k``
-   (gradient / 2), with J the analytic FK Jacobian (:func:`dgmp.fastcost.gauss_newton`, equal to
-   the blocks of :meth:`CostMetric.linearize` to rounding);
+   (gradient / 2), with J the analytic FK Jacobian: the blocks of :meth:`CostMetric.linearize`
+   (the reference engine), or :func:`dgmp.fastcost.gauss_newton`, equal to them to rounding,
+   plus the blocks of the metric's user terms (the fast engine);
 2. the *active set*: joints on a limit whose gradient pushes them further out are held fixed
    (their rows and columns of A are replaced by the identity, their g entries zeroed), the
    projected-Newton rule of Bertsekas (1982);
@@ -56,20 +57,27 @@ _EPS = 1e-10                    # a joint this close to a limit is on it (the ac
 
 
 def _gauss_newton(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``A = Σ JᵀWJ`` (N, 6, 6) and ``g = Σ JᵀWr`` (N, 6) at configurations x (N, 6), compiled
-    (:func:`dgmp.fastcost.gauss_newton`, one quadratic for all landmarks)."""
-    A, g, _ = fastcost.gauss_newton(np.ascontiguousarray(x, dtype=float),
-                                    np.asarray(t).astype(np.int64), *H._kernel_args())
+    """``A = Σ JᵀWJ`` (N, 6, 6) and ``g = Σ JᵀWr`` (N, 6) at configurations x (N, 6), t (N,):
+    :func:`_gauss_newton_numpy` for the reference engine; else compiled
+    (:func:`dgmp.fastcost.gauss_newton`, one quadratic for all landmarks) plus the blocks of the
+    metric's user terms."""
+    if H.engine == "reference":
+        return _gauss_newton_numpy(H, x, t)
+    t = np.asarray(t).astype(np.int64)
+    A, g, _ = fastcost.gauss_newton(np.ascontiguousarray(x, dtype=float), t, *H._kernel_args())
+    for r, J in H._user_blocks(np.asarray(x, dtype=float), t):            # weight 1
+        A = A + np.einsum("nij,nik->njk", J, J)
+        g = g + np.einsum("nij,ni->nj", J, r)
     return A, g
 
 
 def _gauss_newton_numpy(H, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_gauss_newton` from the blocks of :meth:`CostMetric.linearize` (the tests'
-    reference)."""
+    """:func:`_gauss_newton` from the blocks of :meth:`CostMetric.linearize` (the reference
+    engine's)."""
     n, d = x.shape
     A = np.zeros((n, d, d))
     g = np.zeros((n, d))
-    for (r, J), W in zip(H.linearize(x, t), H.model.weight):
+    for (r, J), W in zip(H.linearize(x, t), H.block_weights):
         WJ = np.einsum("nij,njk->nik", W[t], J)
         A += np.einsum("nij,nik->njk", J, WJ)
         g += np.einsum("nij,ni->nj", WJ, r)
@@ -144,6 +152,12 @@ def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
     ----------
     H : CostMetric
         The learned cost metric for the execution scene (``model.TaskModel.cost(scene)``).
+        Its engine decides how the iterations run: compiled
+        (:func:`dgmp.fastguide.lm_iterations`) for ``"fast"`` without user terms, else the
+        NumPy batch :func:`lm_iterations_numpy` (for the fast engine with user terms, its H
+        and Gauss-Newton matrices are still the compiled ones plus the user terms'). The two
+        end within 1e-7 rad of each other (``tests/test_guide.py``; 1e-8 rad on the committed
+        sugar model, ``tests/test_engines.py``).
     start : ndarray, shape (T, 6), optional
         Initial guess, radians; default the mean demonstrated joint angles θ̂_t. Clipped to the
         joint limits.
@@ -171,16 +185,20 @@ def guiding_path(H, start: np.ndarray | None = None, max_iter: int = 100,
     if not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol: expected a finite number >= 0, got {tol!r}")
     x = np.clip(x, robot.LOWER, robot.UPPER)
-    x, _, stalled = fastguide.lm_iterations(
-        np.ascontiguousarray(x), np.arange(T, dtype=np.int64), robot.LOWER, robot.UPPER,
-        int(max_iter), float(tol), _MU0, _MU_MIN, _MU_MAX, _EPS, *H._kernel_args())
+    if H.engine == "fast" and not H.user_terms:
+        x, _, stalled = fastguide.lm_iterations(
+            np.ascontiguousarray(x), np.arange(T, dtype=np.int64), robot.LOWER, robot.UPPER,
+            int(max_iter), float(tol), _MU0, _MU_MIN, _MU_MAX, _EPS, *H._kernel_args())
+    else:
+        x, _, stalled = lm_iterations_numpy(H, x, max_iter, tol)
     return _polish(H, x, np.flatnonzero(stalled)) if stalled.any() else x
 
 
 def lm_iterations_numpy(H, x: np.ndarray, max_iter: int = 100,
                         tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The iterations of :func:`guiding_path` in NumPy, all slots in one batch (the reference
-    of the compiled :func:`dgmp.fastguide.lm_iterations`, which returns the same).
+    of the compiled :func:`dgmp.fastguide.lm_iterations`, which returns the same). H and the
+    Gauss-Newton blocks (:func:`_gauss_newton`) follow ``H.engine``.
 
     Parameters
     ----------

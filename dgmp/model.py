@@ -60,6 +60,7 @@ Ye, G. and Alterovitz, R., "Demonstration-Guided Motion Planning", Sec. 3.1.2, E
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 import zipfile
@@ -70,10 +71,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmp import align, features, robot
+from dgmp import ENGINES, align, check_engine, features, robot
 
 __all__ = ["LearnOptions", "TaskModel", "CostMetric", "default_landmarks", "learn", "phase_slots",
-           "MODEL_FORMAT"]
+           "MODEL_FORMAT", "ENGINES"]
 
 MODEL_FORMAT = "dgmp-task-model/1"
 """Marker stored in every model file; :meth:`TaskModel.load` refuses files without it."""
@@ -217,7 +218,7 @@ class TaskModel:
         """Regularised joint-space covariances, shape (T, 6, 6), rad²: the inverse of W^θ."""
         return np.linalg.inv(self.weight[0])
 
-    def cost(self, scene) -> "CostMetric":
+    def cost(self, scene, engine: str = "fast") -> "CostMetric":
         """The cost metric H for an execution scene (Sec. 3.1.2).
 
         Parameters
@@ -225,13 +226,16 @@ class TaskModel:
         scene : Scene or mapping of str to Pose
             A scene (its ``landmarks`` are used) or the landmark poses themselves; must hold
             every scene landmark of the model (the robot's torso is placed by θ).
+        engine : str
+            ``"fast"`` (compiled kernels) or ``"reference"`` (NumPy only); see
+            :class:`CostMetric`.
 
         Returns
         -------
         CostMetric
         """
         landmarks = scene.landmarks if hasattr(scene, "landmarks") else scene
-        return CostMetric(self, landmarks)
+        return CostMetric(self, landmarks, engine=engine)
 
     # ------------------------------------------------------------------ files
 
@@ -363,6 +367,9 @@ class TaskModel:
 
 _HISTORY_FIELDS = ("round", "metric", "total_cost", "mean_change", "max_change", "seconds")
 
+USER_TERM_STEP = 1e-6
+"""Central-difference step of a user term's gradient (:meth:`CostMetric.with_term`), radians."""
+
 
 class CostMetric:
     """H(θ, t) for one execution scene; call it on a batch of configurations.
@@ -373,10 +380,34 @@ class CostMetric:
     landmarks : mapping of str to Pose
         Landmark poses in the execution scene; must contain every scene landmark of the model
         (all but :data:`dgmp.features.ROBOT_LANDMARKS`, whose frames follow θ).
+    engine : str
+        ``"fast"`` (default): :meth:`__call__` and :meth:`edge_sums` run the compiled kernels
+        of :mod:`dgmp.fastcost`; ``"reference"``: :meth:`__call__` is ``terms(Q, t).sum(1)``
+        and :meth:`edge_sums` sums it over each edge's interpolated configurations, NumPy
+        only. The two agree to rounding (``tests/test_engines.py``). :data:`ENGINES`.
+
+    User terms
+    ----------
+    :meth:`with_term` adds a cost term of one's own, ``fn(Q, t) -> (N,)`` (Q (N, 6) radians,
+    t (N,) int slots, values finite and >= 0): H becomes the paper's H plus the term, in both
+    engines (the fast engine evaluates its compiled part and adds the Python terms, also on
+    the interpolated configurations of every edge). :meth:`terms` gets one column per user
+    term after the landmark columns. A scalar term has no residual of its own, so
+    :meth:`linearize` gives it the block r = √f (N, 1) with weight 1 and Jacobian
+    J = ∇f / (2√f) (0 where f = 0), ∇f by central differences (step :data:`USER_TERM_STEP`):
+    then rᵀr = f and 2 Jᵀ r = ∇f, so the Gauss-Newton steps of the guiding path
+    (:mod:`dgmp.guide`) see the term's value and gradient, and its curvature as
+    ∇f ∇fᵀ / (4 f), exact when f is the square of an affine function of θ. ``fn`` is called
+    on read-only arrays, must accept angles up to USER_TERM_STEP outside the joint limits, and
+    must be picklable (a module-level function) for problems sent to worker processes.
 
     Attributes
     ----------
     model : TaskModel
+    engine : str
+        ``"fast"`` or ``"reference"``.
+    user_terms : tuple of (str, callable)
+        The terms added by :meth:`with_term`, in order (empty: the paper's H).
     T : int
         Number of time slots; valid t are 0 .. T-1.
     scene_landmarks : tuple of str
@@ -392,7 +423,9 @@ class CostMetric:
         If the scene lacks a landmark of the model (naming it) or a pose is malformed.
     """
 
-    def __init__(self, model: TaskModel, landmarks: Mapping):
+    def __init__(self, model: TaskModel, landmarks: Mapping, engine: str = "fast"):
+        self.engine = check_engine(engine)
+        self.user_terms = ()
         self.scene_landmarks = features.scene_landmarks(model.landmarks)
         missing = [n for n in self.scene_landmarks if n not in landmarks]
         if missing:
@@ -403,6 +436,86 @@ class CostMetric:
         self.T = model.T
         self._blocks = model.blocks
         self._n_points = len(robot.TOOLS[model.tool].points)
+
+    def with_term(self, fn, name: str) -> "CostMetric":
+        """This metric plus a cost term of one's own: H(θ, t) + fn(θ, t) (class docstring).
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(Q, t) -> (N,)``: Q (N, 6) joint angles in radians (read-only), t (N,) int
+            slots; finite values >= 0, in units of H.
+        name : str
+            The term's name: its column of :meth:`terms` (:attr:`term_names`).
+
+        Returns
+        -------
+        CostMetric
+            A new metric of the same model, scene and engine with the term after this one's
+            (this one is unchanged; the compiled arrays of the paper's H, which never hold a
+            user term, are shared).
+
+        Raises
+        ------
+        ValueError
+            If ``fn`` is not callable or ``name`` is empty or already a term's name.
+        """
+        if not callable(fn):
+            raise ValueError(f"fn: expected a callable fn(Q, t) -> (N,), got {fn!r}")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name: expected a non-empty string, got {name!r}")
+        if name in self.term_names:
+            raise ValueError(f"name: {name!r} is already a term (terms {list(self.term_names)})")
+        out = copy.copy(self)
+        out.user_terms = self.user_terms + ((name, fn),)
+        return out
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """Names of the columns of :meth:`terms`: ``"joints"``, the model's landmarks, then the
+        user terms."""
+        return ("joints", *self.model.landmarks, *(name for name, _ in self.user_terms))
+
+    @property
+    def block_weights(self) -> list[np.ndarray]:
+        """The W of each block of :meth:`linearize`: ``model.weight``, then ones (T, 1, 1) per
+        user term (``H = Σ_k rᵀ W_k r``)."""
+        return list(self.model.weight) + [np.ones((self.T, 1, 1))] * len(self.user_terms)
+
+    def _user_values(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The user terms (N, U) at checked Q (N, 6) and t (N,), each checked (N,) finite >= 0."""
+        Q = Q.view()
+        Q.flags.writeable = False
+        t = np.asarray(t, dtype=np.int64).view()
+        t.flags.writeable = False
+        out = np.empty((len(Q), len(self.user_terms)))
+        for k, (name, fn) in enumerate(self.user_terms):
+            v = np.asarray(fn(Q, t), dtype=float)
+            if v.shape != (len(Q),):
+                raise ValueError(f"term {name!r}: expected shape ({len(Q)},), got {v.shape}")
+            if not np.all(np.isfinite(v)) or (v.size and v.min() < 0):
+                raise ValueError(f"term {name!r}: expected finite values >= 0, got values in "
+                                 f"[{v.min()}, {v.max()}]")
+            out[:, k] = v
+        return out
+
+    def _user_blocks(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(r, J) of each user term at checked Q (N, 6), t (N,): r = √f (N, 1) and
+        J = ∇f / (2√f) (N, 1, 6), ∇f by central differences, J = 0 where f = 0."""
+        if not self.user_terms:
+            return []
+        n, d = Q.shape
+        step = USER_TERM_STEP * np.eye(d)
+        X = np.concatenate([Q, (Q[:, None] + step).reshape(-1, d),
+                            (Q[:, None] - step).reshape(-1, d)])
+        v = self._user_values(X, np.concatenate([t, np.repeat(t, d), np.repeat(t, d)]))
+        out = []
+        for f, fp, fm in zip(v[:n].T, v[n:n + n * d].T, v[n + n * d:].T):
+            grad = (fp - fm).reshape(n, d) / (2.0 * USER_TERM_STEP)             # ∇f
+            r = np.sqrt(f)[:, None]
+            J = np.divide(grad, 2.0 * r, out=np.zeros_like(grad), where=r > 0)  # ∂√f/∂θ
+            out.append((r, J[:, None, :]))
+        return out
 
     def _check(self, Q, t):
         Q = np.asarray(Q, float)
@@ -440,10 +553,11 @@ class CostMetric:
         -------
         list of ndarray, each shape (N, d_k)
             ``θ - θ̂_t`` (radians), then ``R_jᵀ (K(θ) - o_j) - x̂_t^(j)`` (metres) per landmark
-            (for the torso, ``(R_j, o_j)`` the torso's pose at θ).
+            (for the torso, ``(R_j, o_j)`` the torso's pose at θ), then ``√f`` (N, 1) per user
+            term.
         """
         Q, t = self._check(Q, t)
-        return self._residuals(Q, t)
+        return self._residuals(Q, t) + [np.sqrt(f)[:, None] for f in self._user_values(Q, t).T]
 
     def _residuals(self, Q, t):
         mean_t = self.model.mean[t]
@@ -465,14 +579,18 @@ class CostMetric:
 
         Returns
         -------
-        ndarray, shape (N, M + 1)
+        ndarray, shape (N, M + 1 + U)
             Column 0 ``(θ - θ̂_t)ᵀ W_t^θ (θ - θ̂_t)``, column j the Mahalanobis term of landmark
-            j (in the model's landmark order); H is the row sum.
+            j (in the model's landmark order), then one column per user term (:meth:`with_term`;
+            names :attr:`term_names`); H is the row sum.
         """
         Q, t = self._check(Q, t)
-        out = np.empty((len(Q), len(self._blocks)))
+        M1 = len(self._blocks)
+        out = np.empty((len(Q), M1 + len(self.user_terms)))
         for k, (r, W) in enumerate(zip(self._residuals(Q, t), self.model.weight)):
             out[:, k] = np.einsum("ni,nij,nj->n", r, W[t], r)              # rᵀ W_t r, Eq. (H)
+        if self.user_terms:
+            out[:, M1:] = self._user_values(Q, t)
         return out
 
     def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -488,13 +606,19 @@ class CostMetric:
         Returns
         -------
         ndarray, shape (N,)
-            Dimensionless cost, >= 0.
+            Dimensionless cost, >= 0: ``terms(Q, t).sum(1)`` (the reference engine), or the
+            compiled sum of the paper's terms plus the user terms (the fast engine).
         """
         Q, t = self._check(Q, t)
-        return self._fast_sum(Q, t)
+        if self.engine == "reference":
+            return self.terms(Q, t).sum(axis=1)                           # Eq. (H), Sec. 3.1.2
+        h = self._fast_sum(Q, t)
+        if self.user_terms:
+            h = h + self._user_values(Q, t).sum(axis=1)
+        return h
 
     # -- fast path of __call__: the value of terms(Q, t).sum(axis=1) to rounding
-    # (tests/test_model.py), one compiled loop per configuration (dgmp.fastcost).
+    # (tests/test_engines.py), one compiled loop per configuration (dgmp.fastcost).
     def _kernel_args(self) -> tuple:
         """The arrays of :func:`dgmp.fastcost.h_sum` after Q and t, built once and cached: the
         chain walk and the step after which a walked point is in the torso frame (-1 without
@@ -549,7 +673,9 @@ class CostMetric:
         """Σ_{t=t1+1..t2} (H(x1 + (x2 - x1)(t - t1)/(t2 - t1), t) + add) for many edges at once.
 
         The edge cost of the planners (Sec. 3.2.2, :func:`dgmp.mcrrm.edge_cost`), one term
-        ``H(x2, t1) + add`` when t2 == t1, without storing the interpolated configurations.
+        ``H(x2, t1) + add`` when t2 == t1. The fast engine sums the paper's terms in a compiled
+        loop without storing the interpolated configurations and adds the user terms at them;
+        the reference engine evaluates :meth:`__call__` at them, in chunks of 65,536.
 
         Parameters
         ----------
@@ -570,7 +696,6 @@ class CostMetric:
         -------
         ndarray, shape (E,)
         """
-        from . import fastcost
         X1 = np.ascontiguousarray(X1, dtype=float)
         X2 = np.ascontiguousarray(X2, dtype=float)
         t1 = np.asarray(t1).astype(np.int64).reshape(-1)
@@ -606,8 +731,19 @@ class CostMetric:
                                  f"{last_slots.shape}: expected ({len(X2)},), one per row of X2")
         if len(t1) == 0:
             return np.zeros(0)
-        return fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), last, last_slots,
-                                  *self._kernel_args())
+        given = last_slots[dst] == t2 if len(last) else np.zeros(len(t1), bool)   # last terms
+        if self.engine == "reference":       # H at every term, Sec. 3.2.2
+            out = _edge_term_sums(X1, X2, src, dst, t1, t2, given,
+                                  lambda P, s: self(P, s) + float(add))
+            out[given] += last[dst[given]]
+            return out
+        from . import fastcost
+        out = fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), last, last_slots,
+                                 *self._kernel_args())
+        if self.user_terms:                  # a given last term holds them already
+            out += _edge_term_sums(X1, X2, src, dst, t1, t2, given,
+                                   lambda P, s: self._user_values(P, s).sum(axis=1))
+        return out
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Residuals and their Jacobians per feature block, for Gauss-Newton steps.
@@ -622,8 +758,9 @@ class CostMetric:
         list of (r, J)
             ``r`` (N, d_k) the residual of :meth:`residuals`, ``J`` (N, d_k, 6) its derivative
             with respect to θ: the identity for the joint block, ``R_jᵀ ∂K/∂θ`` for landmark j
-            (metres per radian; for the torso the derivative of the torso-frame points).
-            ``H = Σ_k rᵀ W_k r`` and ``∇H = 2 Σ_k Jᵀ W_k r``.
+            (metres per radian; for the torso the derivative of the torso-frame points), then
+            per user term r = √f (N, 1) and J = ∇f / (2√f) (N, 1, 6) (class docstring).
+            ``H = Σ_k rᵀ W_k r`` and ``∇H = 2 Σ_k Jᵀ W_k r`` with W_k :attr:`block_weights`.
         """
         Q, t = self._check(Q, t)
         res = self._residuals(Q, t)
@@ -639,7 +776,7 @@ class CostMetric:
                 continue
             Jl = np.einsum("ba,npbk->npak", self.R[next(in_scene)], Jp)       # R_jᵀ ∂K/∂θ
             out.append((r, Jl.reshape(n, 3 * P, -1)))
-        return out
+        return out + self._user_blocks(Q, t)
 
     def value_and_gradient(self, Q: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H(θ, t) and its gradient with respect to θ.
@@ -658,7 +795,7 @@ class CostMetric:
         Q, t = self._check(Q, t)
         H = np.zeros(len(Q))
         grad = np.zeros_like(Q)
-        for (r, J), W in zip(self.linearize(Q, t), self.model.weight):
+        for (r, J), W in zip(self.linearize(Q, t), self.block_weights):
             Wr = np.einsum("nij,nj->ni", W[t], r)
             H += np.einsum("ni,ni->n", r, Wr)
             grad += 2.0 * np.einsum("ni,nij->nj", Wr, J)                    # ∇(rᵀWr) = 2 Jᵀ W r
@@ -685,6 +822,36 @@ class CostMetric:
                 F = robot.fk(m.joint_mean, m.tool).frame(name)                 # (T, 4, 4)
                 out[:, j] = np.einsum("tab,tpb->tpa", F[:, :3, :3], local[:, j]) + F[:, None, :3, 3]
         return out
+
+
+def _edge_term_sums(X1: np.ndarray, X2: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                    t1: np.ndarray, t2: np.ndarray, skip_last: np.ndarray, value,
+                    chunk: int = 1 << 16) -> np.ndarray:
+    """Σ_j value(x_j, t1 + j) over the terms of each edge, ``chunk`` terms at a time.
+
+    Edge e runs from X1[src[e]] to X2[dst[e]]; its terms are x_j = x1 + (j / Δt)(x2 - x1) at
+    slot t1 + j for j = 1 .. Δt = t2 - t1 (the one term x1 + 1.0 (x2 - x1) at slot t1 when
+    Δt = 0), as in :meth:`CostMetric.edge_sums`; where ``skip_last[e]`` the last term is left
+    out (its value is given). ``value(P (K, 6), slots (K,)) -> (K,)``. Returns (E,).
+    """
+    dt = t2 - t1
+    n = np.maximum(dt, 1) - skip_last
+    ends = np.cumsum(n)
+    out = np.zeros(len(t1))
+    lo = 0
+    while lo < len(t1):
+        base = ends[lo - 1] if lo else 0
+        hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
+        e = np.repeat(np.arange(lo, hi), n[lo:hi])
+        if e.size:
+            j = np.arange(e.size) - (ends[e] - n[e] - base) + 1             # 1 .. n_e
+            forward = dt[e] > 0
+            frac = np.where(forward, j / np.maximum(dt[e], 1), 1.0)         # (t - t1) / (t2 - t1)
+            P = X1[src[e]] + frac[:, None] * (X2[dst[e]] - X1[src[e]])
+            out[lo:hi] = np.bincount(e - lo, weights=value(P, t1[e] + np.where(forward, j, 0)),
+                                     minlength=hi - lo)
+        lo = hi
+    return out
 
 
 def _check_demos(demos: Sequence, names: Sequence[str], tool: str) -> None:
