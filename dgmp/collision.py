@@ -49,6 +49,17 @@ and avoid work that cannot matter:
 * Configurations found in collision are dropped from later tests.
 
 ``python -m dgmp.bench collision`` compares the speed with PyBullet.
+
+Engines
+-------
+``Checker(scene, engine="fast")`` (default) computes the bounds in one compiled loop per
+configuration (:mod:`dgmp.fastcollide`: :func:`~dgmp.fastcollide.bounds` over the flat tables
+of :func:`~dgmp.fastcollide.pack`, the hip table by
+:func:`~dgmp.fastcollide.sphere_clearance`, the vessels' profile distance by
+:func:`~dgmp.fastcollide.profile_sd`). ``engine="reference"`` runs the NumPy steps of this
+module instead (``Checker._bounds_numpy``, the hip table as ``min(sd - radius)`` over the
+spheres and primitives, :func:`_sd_polygon_numpy`); every precomputation has a NumPy form, so
+no compiled kernel is called. Both give the same answers (``tests/test_engines.py``).
 """
 
 from __future__ import annotations
@@ -58,7 +69,7 @@ import functools
 import numpy as np
 from numba import njit
 
-from dgmp import fastcollide, robot
+from dgmp import check_engine, fastcollide, robot
 from dgmp.fastcollide import profile_sd
 from dgmp.scene import CHAIR_HALF_EXTENTS, TASK_TOOL, Scene
 
@@ -105,16 +116,39 @@ def _sd_segment(x, y, z, a, b):
     return _norm3(ax - t * ab[0], ay - t * ab[1], az - t * ab[2])
 
 
-def _sd_polygon(r, z, poly):
+def _sd_polygon(r, z, poly, engine: str = "fast"):
     """Signed distance of 2-D points (r >= 0, z) to a closed profile polygon (K, 2) of a solid of revolution.
 
     Edges on the axis (r = 0 at both ends) are not surfaces of the solid: they
     count for the inside test but not for the distance. Arrays of any (common) shape.
+    ``engine="reference"``: :func:`_sd_polygon_numpy`; else compiled, one loop per point.
     """
+    if engine == "reference":
+        return _sd_polygon_numpy(r, z, poly)
     r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
     out = _sd_polygon_flat(np.ascontiguousarray(r).ravel(), np.ascontiguousarray(z).ravel(),
                            np.ascontiguousarray(poly, dtype=float))
     return out.reshape(r.shape)
+
+
+def _sd_polygon_numpy(r, z, poly):
+    """:func:`_sd_polygon` in NumPy, one pass per polygon edge: the distance to the nearest
+    edge, negative inside by the crossing number of a ray toward +r."""
+    r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
+    best = None
+    inside = np.zeros(r.shape, bool)
+    k = len(poly)
+    for i in range(k):
+        (ar, az), (br, bz) = poly[i], poly[(i + 1) % k]
+        er, ez = br - ar, bz - az
+        if ar != 0.0 or br != 0.0:                     # not an edge on the axis
+            wr, wz = r - ar, z - az
+            t = np.clip((wr * er + wz * ez) / (er * er + ez * ez), 0.0, 1.0)
+            d2 = (wr - t * er) ** 2 + (wz - t * ez) ** 2
+            best = d2 if best is None else np.minimum(best, d2)
+        if ez != 0.0:
+            inside ^= ((az <= z) != (bz <= z)) & (r < ar + (z - az) * er / ez)
+    return np.where(inside, -np.sqrt(best), np.sqrt(best))
 
 
 @njit(cache=True, nogil=True)
@@ -147,13 +181,18 @@ class Primitive:
         ``"bowl"``, ``"base_link"``, ``"head"``, ...).
     pad : float
         Growth of the shape, metres: :meth:`sd` is the shape's signed distance minus ``pad``.
+    engine : str
+        ``"fast"`` or ``"reference"``: how a ``"revolved"`` shape's profile distance is
+        computed (:func:`_sd_polygon`); the other kinds are NumPy either way.
     **params
         Shape parameters, metres.
     """
 
-    def __init__(self, kind: str, frame: str, name: str, pad: float = 0.0, **params):
+    def __init__(self, kind: str, frame: str, name: str, pad: float = 0.0,
+                 engine: str = "fast", **params):
         self.kind, self.frame, self.name = kind, frame, name
         self.pad = float(pad)
+        self.engine = check_engine(engine)
         self.p = {k: np.asarray(v, float) for k, v in params.items()}
         rot = self.p.get("rot")
         if rot is not None and np.allclose(rot, np.eye(3)):
@@ -211,7 +250,7 @@ class Primitive:
             return _sd_rect(np.sqrt(x * x + y * y) - p["radius"], np.abs(z) - p["half_height"])
         if k == "revolved":
             x, y, z = _local(P, p["origin"], p["rot"])
-            return _sd_polygon(np.sqrt(x * x + y * y), z, p["profile"])
+            return _sd_polygon(np.sqrt(x * x + y * y), z, p["profile"], self.engine)
         if k == "hull":
             return np.max(P @ p["normals"].T - p["offsets"], axis=-1)
         raise ValueError(f"kind: unknown primitive kind {k!r}")
@@ -377,15 +416,26 @@ def _hip_spheres(tool: robot.Tool, overshoot: float, hip_samples: int) -> tuple:
     return hip, centres, tr, speed
 
 
+def _sphere_clearance(centres: np.ndarray, radii: np.ndarray, prims: list, start: np.ndarray,
+                      engine: str) -> np.ndarray:
+    """min(start, min over spheres s and primitives i of ``sd_i(centre_s) - radius_s``), (H,),
+    for sphere centres (H, S, 3) in the primitives' frame and radii (S,), metres: compiled
+    (:func:`dgmp.fastcollide.sphere_clearance`) or, for ``engine="reference"``, in NumPy."""
+    if engine != "reference":
+        return fastcollide.sphere_clearance(centres, radii, *fastcollide.pack_prims(prims), start)
+    if not prims:
+        return np.array(start, dtype=float)
+    return np.minimum(start, (_min_sd(prims, centres) - radii).min(axis=1))
+
+
 @_tool_cache
 def _static_hip_table(tool: robot.Tool, overshoot: float, hip_samples: int, table,
-                      chair: tuple | None) -> np.ndarray:
+                      chair: tuple | None, engine: str = "fast") -> np.ndarray:
     """Cached clearance (H,) of the spheres of :func:`_hip_spheres` from the floor, the table
     (when the tool's arm is checked against it) and the chair, metres."""
     prims = _static_primitives(table, chair, "torso" in robot.env_links(tool)["table"])
     _, centres, radii, _ = _hip_spheres(tool, overshoot, hip_samples)
-    out = fastcollide.sphere_clearance(centres, radii, *fastcollide.pack_prims(prims),
-                                       np.full(hip_samples, np.inf))
+    out = _sphere_clearance(centres, radii, prims, np.full(hip_samples, np.inf), engine)
     out.setflags(write=False)
     return out
 
@@ -494,6 +544,9 @@ class Checker:
         below the top (over the slab) is in collision; the arm and hand are checked against the
         table as always.  Implemented as the slab with its top lowered by d + margin + the
         covering spheres' overshoot, checked against the tool's spheres.
+    engine : str
+        ``"fast"`` (default): the compiled bounds of :mod:`dgmp.fastcollide`;
+        ``"reference"``: the NumPy steps of this module only (module docstring, "Engines").
 
     Notes
     -----
@@ -503,11 +556,13 @@ class Checker:
 
     def __init__(self, scene: Scene, tool: str | None = None, margin: float = 1e-3,
                  overshoot: float = 1e-3, grid_step: float = 0.01, hip_samples: int = 2048,
-                 towel_depth: float | None = None, obstacle_pad: float = 0.0):
+                 towel_depth: float | None = None, obstacle_pad: float = 0.0,
+                 engine: str = "fast"):
         if not (np.isfinite(obstacle_pad) and obstacle_pad >= 0):
             raise ValueError(f"obstacle_pad: expected a finite number >= 0, got {obstacle_pad!r}")
+        self.engine = check_engine(engine)
         self._options = dict(tool=tool, margin=margin, overshoot=overshoot, grid_step=grid_step,
-                             hip_samples=hip_samples, towel_depth=towel_depth)
+                             hip_samples=hip_samples, towel_depth=towel_depth, engine=engine)
         self.obstacle_pad = float(obstacle_pad)
         self.scene = scene
         self.tool = robot.get_tool(TASK_TOOL[scene.task] if tool is None else tool)
@@ -532,8 +587,8 @@ class Checker:
         self.compact_prims = []
         for vessel, pose in scene.vessels():
             self.compact_prims.append(Primitive("revolved", "world", vessel.name,
-                                                origin=pose.position, rot=pose.rotation,
-                                                profile=vessel.profile))
+                                                engine=engine, origin=pose.position,
+                                                rot=pose.rotation, profile=vessel.profile))
         for ob in scene.obstacles:
             self.compact_prims.append(_obstacle_primitive(ob, self.obstacle_pad))
 
@@ -542,9 +597,8 @@ class Checker:
         self._hip_grid, pts, tr, self._hip_speed = _hip_spheres(self.tool, self.overshoot,
                                                                 hip_samples)
         static = _static_hip_table(self.tool, self.overshoot, hip_samples, scene.table,
-                                   chair_key)
-        self._hip_table = fastcollide.sphere_clearance(
-            pts, tr, *fastcollide.pack_prims(self.compact_prims), static)
+                                   chair_key, engine)
+        self._hip_table = _sphere_clearance(pts, tr, self.compact_prims, static, engine)
         self._hip_step = self._hip_grid[1] - self._hip_grid[0]
 
         # Right-arm and tool groups, each with its tests.
@@ -600,7 +654,9 @@ class Checker:
 
         The compiled loop of :func:`dgmp.fastcollide.bounds` over :meth:`_bounds_numpy`'s
         steps (the same formulas; the link frames of :func:`dgmp.fastcollide.link_frames`, as
-        :meth:`_poses` computes them)."""
+        :meth:`_poses` computes them); :meth:`_bounds_numpy` itself for the reference engine."""
+        if self.engine == "reference":
+            return self._bounds_numpy(Q, threshold, stop_at_hit)
         Q = robot.as_batch(Q)
         packed = self.__dict__.get("_packed")
         if packed is None:

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from dgmp import fastcollide, robot, tasks
-from dgmp.collision import Checker, DistanceGrid, Primitive, _sd_polygon
+from dgmp.collision import Checker, DistanceGrid, Primitive, _sd_polygon, _sd_polygon_numpy
 from dgmp.scene import BOWL, Obstacle, Pose
 from dgmp.sim import World
 
@@ -242,24 +242,6 @@ def test_obstacle_pad_grows_only_the_obstacles():
             Checker(base, "spoon", obstacle_pad=bad)
 
 
-def _sd_polygon_numpy(r, z, poly):
-    """The vectorised reference of collision._sd_polygon (one pass per polygon edge)."""
-    best = None
-    inside = np.zeros(np.shape(r), bool)
-    k = len(poly)
-    for i in range(k):
-        (ar, az), (br, bz) = poly[i], poly[(i + 1) % k]
-        er, ez = br - ar, bz - az
-        if ar != 0.0 or br != 0.0:
-            wr, wz = r - ar, z - az
-            t = np.clip((wr * er + wz * ez) / (er * er + ez * ez), 0.0, 1.0)
-            d2 = (wr - t * er) ** 2 + (wz - t * ez) ** 2
-            best = d2 if best is None else np.minimum(best, d2)
-        if ez != 0.0:
-            inside ^= ((az <= z) != (bz <= z)) & (r < ar + (z - az) * er / ez)
-    return np.where(inside, -np.sqrt(best), np.sqrt(best))
-
-
 def test_revolved_signed_distance_matches_the_vectorised_reference():
     """The compiled profile distance equals the edge-by-edge NumPy one, inside and out, on the
     axis and for any array shape."""
@@ -271,6 +253,7 @@ def test_revolved_signed_distance_matches_the_vectorised_reference():
         got = _sd_polygon(r, z, vessel.profile)
         ref = _sd_polygon_numpy(r, z, vessel.profile)
         assert got.shape == r.shape
+        np.testing.assert_array_equal(_sd_polygon(r, z, vessel.profile, "reference"), ref)
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
         assert (got < 0).any() and (got > 0).any()
 
