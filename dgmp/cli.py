@@ -6,7 +6,7 @@ Commands follow the method's data flow::
     dgmp learn  --demos DIR --out MODEL.npz
     dgmp plan   --model MODEL.npz --scene SCENE.json --out PLAN.csv
                 [--method {mcrrm,prm,rrt,rrt-connect,mean,...}] [--samples N] [--seconds S]
-                [--seed S]
+                [--seed S] [--engine {fast,reference}]
     dgmp plan   --model MODEL.npz --cases CASES.json --case ID --out PLAN.csv [...]
     dgmp evaluate --scene SCENE.json --plan PLAN.csv     # prints one JSON object
     dgmp render --scene SCENE.json --plan PLAN.csv --out RUN.gif|RUN.mp4 [--camera NAME]
@@ -14,6 +14,7 @@ Commands follow the method's data flow::
                 [--sugar] [--fps N] [--size WxH] [--speed X]
     dgmp experiment --task sugar --cases CASES.json --out RESULTS.csv [--methods ...]
                 [--samples N] [--jobs J] [--model MODEL.npz | --demos DIR] [--resume]
+                [--engine {fast,reference}]
 
 Exit status: 0 success; 1 the method ran but found no plan or the plan failed (``plan``: also a
 plan its own collision check refuses), or an unexpected internal error (one line; set
@@ -53,6 +54,13 @@ first solution that skips part of the task orders of magnitude more (``dgmp.plan
 JUDGE_CHOICES = ("fast", "reference", "contact")
 """``--judge`` of ``evaluate`` and ``experiment`` (``dgmp.evaluate.JUDGES``; named here so that
 parsing the command line does not load PyBullet)."""
+
+ENGINE_CHOICES = ("fast", "reference")
+"""``--engine`` of ``plan`` and ``experiment`` (``dgmp.ENGINES``: the compiled kernels or the
+NumPy/SciPy definitions of H, the guiding path and the collision checker)."""
+ENGINE_HELP = ("the engine of the cost metric H, the guiding path and the collision checker: "
+               "fast (default, the compiled kernels) or reference (the NumPy/SciPy definitions "
+               "only, equal to the compiled ones to rounding, slower)")
 
 RENDER_CAMERAS = ("front", "side", "top", "behind", "close")
 """The camera presets of ``dgmp render`` (``dgmp.sim.CAMERAS``; named here so that parsing the
@@ -302,9 +310,10 @@ def _plan(args) -> int:
         ds = demos.load_demonstrations(args.demos if args.demos is not None
                                        else _default_demos())
     start = time.perf_counter()
-    print(f"planning {where} with {args.method} (up to {args.samples} samples, seed {seed}) ...",
-          file=sys.stderr)
-    problem = planning.build_problem(m, sc)
+    engine = "" if args.engine == "fast" else f", {args.engine} engine"
+    print(f"planning {where} with {args.method} (up to {args.samples} samples, seed {seed}"
+          f"{engine}) ...", file=sys.stderr)
+    problem = planning.build_problem(m, sc, engine=args.engine)
     if args.method == "dmp":
         from dgmp import dmp
 
@@ -444,7 +453,7 @@ def _experiment(args) -> int:
                             seed=args.seed, jobs=args.jobs, progress=not args.quiet,
                             judge=args.judge, feasibility_samples=args.feasibility_samples,
                             converge_window=args.converge_window or None, demos=ds,
-                            journal=journal, resume=args.resume)
+                            journal=journal, resume=args.resume, engine=args.engine)
     except BaseException as exc:
         stop = _interruption(exc)
         if stop is not None and journal.exists():
@@ -519,6 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=POSITIVE, default=None,
                    help="wall-clock cap; the budget of the ompl-* planners (default 5)")
     p.add_argument("--seed", type=NATURAL, default=0)
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="fast", help=ENGINE_HELP)
     p.set_defaults(func=_plan)
 
     p = sub.add_parser("evaluate", help="execute a plan in PyBullet and judge it (prints JSON)",
@@ -581,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--converge-window", type=NATURAL, default=10_000,
                    help="stop MC-RRM/PRM when the best cost fell by at most 1%% over this many "
                         "samples (default 10000; 0: always use the whole --samples budget)")
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="fast",
+                   help=ENGINE_HELP + "; recorded in the journal, so --resume never mixes them")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", action="store_true",
                    help="continue the interrupted run recorded in OUT.journal (same settings, "

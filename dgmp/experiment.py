@@ -53,8 +53,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dgmp import check_engine, planning
 from dgmp import evaluate as ev
-from dgmp import planning
 from dgmp.collision import Checker
 from dgmp.report import PAPER_SUCCESS, format_rate, intervals_overlap, wilson_interval
 from dgmp.mcrrm import EndpointCollision
@@ -172,7 +172,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
              feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
              converge_window: int | None = CONVERGE_WINDOW,
              plans_dir=None, demos=None,
-             seconds: float | None = None, rrt_via=None) -> list[dict]:
+             seconds: float | None = None, rrt_via=None, engine: str = "fast") -> list[dict]:
     """All methods on one case; exceptions become the rows' status.
 
     Parameters
@@ -206,6 +206,10 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
         Wall-clock budget of each sampling planner per case (MC-RRM, PRM, RRT and the
         ``ompl-*`` planners of :mod:`dgmp.peers`: ``planning.plan_problem``'s ``seconds``);
         default none, and ``peers.OMPLOptions.seconds`` for the ``ompl-*`` planners.
+    engine : str
+        ``"fast"`` or ``"reference"``: the engine of the cost metric, the guiding path and the
+        collision checkers of the planning problem and of the feasibility search
+        (:func:`dgmp.planning.build_problem`).
 
     Returns
     -------
@@ -216,7 +220,9 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     try:
         if feasibility_samples:
             feasible, _ = ev.feasibility(scene, samples=feasibility_samples,
-                                         seed=case_seed(seed, case_id, "feasibility"))
+                                         seed=case_seed(seed, case_id, "feasibility"),
+                                         checker=None if engine == "fast" else
+                                         Checker(scene, "spoon", engine=engine))
     except Exception as exc:  # the rows say so; the run goes on
         rows = [_row(case_id, m, None) for m in methods]
         for r in rows:
@@ -227,8 +233,8 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     try:
         from dgmp import sim
 
-        checker = Checker(scene, model.tool)
-        problem = planning.build_problem(model, scene, checker)
+        checker = Checker(scene, model.tool, engine=engine)
+        problem = planning.build_problem(model, scene, checker, engine=engine)
         world = sim.World(scene, model.tool)
     except Exception as exc:
         for r in rows:
@@ -375,7 +381,7 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         converge_window: int | None = CONVERGE_WINDOW,
         plans_dir=None, demos=None,
         seconds: float | None = None, rrt_via=None, journal=None,
-        resume: bool = False) -> pd.DataFrame:
+        resume: bool = False, engine: str = "fast") -> pd.DataFrame:
     """Run every case for each method; one row per (case, method).
 
     Parameters
@@ -415,6 +421,9 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     resume : bool
         Take the finished cases from an existing ``journal`` and run only the others. Without
         it an existing journal is an error.
+    engine : str
+        ``"fast"`` (default) or ``"reference"`` (:func:`run_case`); recorded in the journal's
+        settings, so a run never resumes one made with the other engine.
 
     Returns
     -------
@@ -424,8 +433,8 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     Raises
     ------
     ValueError
-        For an unknown method, a non-positive ``jobs`` or ``samples``, repeated case ids or an
-        empty case list (problems inside a case are rows, not exceptions); for an existing
+        For an unknown method or engine, a non-positive ``jobs`` or ``samples``, repeated case
+        ids or an empty case list (problems inside a case are rows, not exceptions); for an existing
         ``journal`` without ``resume``, or one written by a run with other settings, cases or
         model.
     KeyboardInterrupt
@@ -455,12 +464,13 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         raise ValueError(f"samples: expected a positive integer, got {samples!r}")
     if judge not in ev.JUDGES:
         raise ValueError(f"judge: expected one of {list(ev.JUDGES)}, got {judge!r}")
+    check_engine(engine)
     args = (methods, int(samples), int(seed), str(judge), int(feasibility_samples),
             None if not converge_window else int(converge_window),
             None if plans_dir is None else str(plans_dir),
             None if demos is None else list(demos),
             None if seconds is None else float(seconds),
-            None if rrt_via is None else tuple(int(v) for v in rrt_via))
+            None if rrt_via is None else tuple(int(v) for v in rrt_via), engine)
     done: dict[str, list[dict]] = {}
     log = None
     if journal is not None:
@@ -529,7 +539,7 @@ def _journal_header(cases, model, args) -> dict:
     """What a journal's rows depend on: the run's settings, each case's scene, the model."""
     from dgmp.scene import to_json
 
-    methods, samples, seed, judge, feas, window, _plans, demos, seconds, via = args
+    methods, samples, seed, judge, feas, window, _plans, demos, seconds, via, engine = args
     digest = hashlib.sha256()
     for a in (model.mean, *model.cov, *model.weight):
         digest.update(np.ascontiguousarray(a, float).tobytes())
@@ -539,7 +549,7 @@ def _journal_header(cases, model, args) -> dict:
                          "judge": judge, "feasibility_samples": feas,
                          "converge_window": window,
                          "demos": None if demos is None else len(demos), "seconds": seconds,
-                         "rrt_via": None if via is None else list(via)},
+                         "rrt_via": None if via is None else list(via), "engine": engine},
             "model": digest.hexdigest()[:16],
             "cases": {cid: zlib.crc32(json.dumps(to_json(sc), sort_keys=True).encode())
                       for cid, sc in cases}}

@@ -89,7 +89,7 @@ from time import perf_counter
 
 import numpy as np
 
-from dgmp import fastcost, features, robot, tasks
+from dgmp import check_engine, fastcost, features, robot, tasks
 from dgmp.baselines import (PRMOptions, RRTConnectOptions, RRTOptions, plan_mean, plan_prm,
                             plan_rrt, plan_rrt_connect)
 from dgmp.collision import Checker
@@ -173,14 +173,19 @@ class JointTermBound:
     kinematics, about a fifth of the work of H. The planners use it to skip the cost of edges
     that cannot beat the best path so far (``mcrrm`` module docstring, "Pruning").
 
+    It also bounds H plus any user terms (:meth:`dgmp.model.CostMetric.with_term`, >= 0).
+
     Parameters
     ----------
     model : dgmp.model.TaskModel
     floor : float
         The floor of the :class:`FlooredCost` it bounds.
+    engine : str
+        ``"fast"``: :meth:`edge_sum` compiled; ``"reference"``: :meth:`edge_sum_numpy`.
     """
 
-    def __init__(self, model, floor: float = COST_FLOOR):
+    def __init__(self, model, floor: float = COST_FLOOR, engine: str = "fast"):
+        self.engine = check_engine(engine)
         self.mean = np.ascontiguousarray(model.joint_mean)       # θ̂_t, (T, 6)
         self.W = np.ascontiguousarray(model.weight[0])           # W_t^θ, (T, 6, 6)
         self.floor = float(floor)
@@ -213,7 +218,7 @@ class JointTermBound:
         of the differences of prefix sums leaves a relative error below 1e-8 on edges of more
         than 16 slots (4e-7 on single-slot edges; tests/test_planning.py), which
         ``mcrrm.Roadmap.prune`` allows for. Compiled (:func:`dgmp.fastcost.joint_bound_sums`);
-        :meth:`edge_sum_numpy` is the same in NumPy steps.
+        :meth:`edge_sum_numpy` is the same in NumPy steps, and what the reference engine runs.
 
         Parameters
         ----------
@@ -226,6 +231,8 @@ class JointTermBound:
         -------
         ndarray, shape (M,)
         """
+        if self.engine == "reference":
+            return self.edge_sum_numpy(X1, X2, t1, t2)
         return fastcost.joint_bound_sums(
             np.ascontiguousarray(X1, dtype=float), np.ascontiguousarray(X2, dtype=float),
             np.asarray(t1).astype(np.int64), np.asarray(t2).astype(np.int64), self._tau,
@@ -360,8 +367,8 @@ class CheckerEdges:
         return self.checker.edge_free(A, B, self.step, ends=False)
 
 
-def build_problem(model, scene, checker: Checker | None = None, *,
-                  cost_floor: float = COST_FLOOR, edge_step: float = EDGE_STEP,
+def build_problem(model, scene, checker: Checker | None = None, *, engine: str = "fast",
+                  terms=None, cost_floor: float = COST_FLOOR, edge_step: float = EDGE_STEP,
                   guide: np.ndarray | None = None) -> PlanningProblem:
     """The robot's planning problem for a learned model in an execution scene (Sec. 3.2).
 
@@ -372,8 +379,15 @@ def build_problem(model, scene, checker: Checker | None = None, *,
     scene : dgmp.scene.Scene
         The execution scene; must hold every landmark of the model.
     checker : Checker, optional
-        A collision checker of ``scene`` for the model's tool (built when omitted; it must
-        be of this very scene, which is not checked).
+        A collision checker of ``scene`` for the model's tool, built with ``engine`` (built
+        when omitted; it must be of this very scene, which is not checked).
+    engine : str
+        ``"fast"`` (compiled kernels) or ``"reference"`` (NumPy only) for H, its guiding path,
+        the checker and the cost bound (:data:`dgmp.ENGINES`).
+    terms : mapping of str to callable, optional
+        Cost terms of one's own added to H, ``{name: fn}`` with ``fn(Q (N, 6) radians,
+        t (N,) int) -> (N,)`` >= 0 (:meth:`dgmp.model.CostMetric.with_term`, in order); the
+        guiding path is then the argmin of the sum.
     cost_floor : float
         Constant added to H (see the module docstring), > 0.
     edge_step : float
@@ -386,21 +400,26 @@ def build_problem(model, scene, checker: Checker | None = None, *,
     PlanningProblem
         Joint limits ``robot.LOWER/UPPER``; guide = argmin_θ H(θ, t) per slot (Sec. 3.2.2);
         guide_cov = ``model.joint_cov`` (T, 6, 6), the regularised joint covariances;
-        cost = H + cost_floor; collision callables from the checker; cost_bound = the joint
-        term of H + cost_floor (:class:`JointTermBound`).
+        cost = H (with ``terms``) + cost_floor; collision callables from the checker;
+        cost_bound = the joint term of H + cost_floor (:class:`JointTermBound`).
 
     Raises
     ------
     ValueError
-        If the scene lacks a landmark of the model (naming it), the checker's tool differs from
-        the model's, or an argument is invalid.
+        If the scene lacks a landmark of the model (naming it), the checker's tool or engine
+        differs from the model's and ``engine``, or an argument is invalid.
     """
-    H = model.cost(scene)  # raises ValueError naming a missing landmark
+    H = model.cost(scene, engine=engine)  # raises ValueError naming a missing landmark
+    for name, fn in dict(terms or {}).items():
+        H = H.with_term(fn, name)
     if checker is None:
-        checker = Checker(scene, model.tool)
+        checker = Checker(scene, model.tool, engine=engine)
     elif checker.tool.name != robot.get_tool(model.tool).name:
         raise ValueError(f"checker: built for tool {checker.tool.name!r}, the model uses "
                          f"{model.tool!r}")
+    elif checker.engine != engine:
+        raise ValueError(f"checker: built with engine {checker.engine!r}, the problem's engine "
+                         f"is {engine!r}")
     path = guiding_path(H) if guide is None else np.asarray(guide, dtype=float)
     if path.shape != (model.T, len(robot.JOINT_NAMES)):
         raise ValueError(f"guide: expected shape ({model.T}, 6), got {path.shape}")
@@ -409,7 +428,7 @@ def build_problem(model, scene, checker: Checker | None = None, *,
     return PlanningProblem(lower=robot.LOWER, upper=robot.UPPER, guide=path, guide_cov=cov,
                            cost=FlooredCost(H, cost_floor), in_collision=CheckerCollision(checker),
                            edge_free=CheckerEdges(checker, edge_step),
-                           cost_bound=JointTermBound(model, cost_floor))
+                           cost_bound=JointTermBound(model, cost_floor, engine))
 
 
 def stop_threshold(problem: PlanningProblem, excess: float | None = None) -> float | None:
@@ -573,7 +592,8 @@ def repaired_problem(problem: PlanningProblem, rng=0, options: RepairOptions = R
 
 def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
          seed: int | np.random.Generator | None = 0, seconds: float | None = None,
-         checker: Checker | None = None, **options) -> Plan:
+         checker: Checker | None = None, *, engine: str = "fast", terms=None,
+         **options) -> Plan:
     """Plan the task of ``model`` in ``scene`` with one method (the execution phase, Sec. 3.2).
 
     Parameters
@@ -590,6 +610,11 @@ def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
         Wall-clock cap.
     checker : Checker, optional
         A collision checker of ``scene`` (built when omitted).
+    engine : str
+        ``"fast"`` or ``"reference"``: the engine of H, the guiding path and the checker
+        (:func:`build_problem`).
+    terms : mapping of str to callable, optional
+        Cost terms of one's own added to H (:func:`build_problem`).
     **options
         Passed to the method's options (see :func:`plan_problem`).
 
@@ -603,7 +628,7 @@ def plan(model, scene, method: str = "mcrrm", samples: int = 100_000,
     ValueError
         Scene lacking a model landmark, start or goal in collision, unknown method or option.
     """
-    problem = build_problem(model, scene, checker)
+    problem = build_problem(model, scene, checker, engine=engine, terms=terms)
     return plan_problem(problem, method, samples, seed, seconds, **options)
 
 

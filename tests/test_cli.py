@@ -140,6 +140,10 @@ BAD_INPUTS = [
      "--seconds 0", 2, ["argument --seconds"]),
     ("experiment --judge none", "experiment --cases {d}/cases.json --out {d}/o.csv --judge none",
      2, ["argument --judge", "'none'"]),
+    ("plan --engine bogus", "plan --model {d}/model.npz --scene {d}/jar.json --out {d}/o.csv "
+     "--engine bogus", 2, ["argument --engine", "'bogus'", "'fast', 'reference'"]),
+    ("experiment --engine bogus", "experiment --cases {d}/cases.json --out {d}/o.csv "
+     "--engine bogus", 2, ["argument --engine", "'bogus'", "'fast', 'reference'"]),
     ("experiment --jobs 0", "experiment --cases {d}/cases.json --out {d}/o.csv --jobs 0",
      2, ["argument --jobs"]),
     ("experiment --converge-window x", "experiment --cases {d}/cases.json --out {d}/o.csv "
@@ -433,6 +437,8 @@ def test_journal_belongs_to_its_run(tmp_path):
         ex.run(cases, model, journal=journal, **kw)
     with pytest.raises(ValueError, match="other settings.*'seed': 0"):
         ex.run(cases, model, journal=journal, resume=True, **dict(kw, seed=1))
+    with pytest.raises(ValueError, match="other settings.*'engine': 'fast'"):
+        ex.run(cases, model, journal=journal, resume=True, **dict(kw, engine="reference"))
     moved = [("a", pf.jar_scene((0.3, -0.02))), cases[1]]
     with pytest.raises(ValueError, match=r"cases \['a'\] differ"):
         ex.run(moved, model, journal=journal, resume=True, **kw)
@@ -606,6 +612,52 @@ def test_signal_during_planning_exits_cleanly(tiny_run, tmp_path, signum, status
     assert err.splitlines()[-1] == (f"dgmp plan: interrupted by {signal.Signals(signum).name}; "
                                     "nothing written")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plan_and_experiment_run_with_the_reference_engine(tmp_path, capsys):
+    """`dgmp plan --engine reference` writes the plan the fast engine writes (mean in the
+    nominal scene, rrt around the jar with 300 samples: the same CSV to 1e-8 rad) and refuses
+    the mean through the jar as the fast one does; `dgmp experiment --engine reference` gives
+    the fast engine's rows (costs to 1e-9); both --help texts say what the flag does."""
+    from dgmp.scene import write_scene
+
+    model = planning.hand_model().save(tmp_path / "model.npz")
+    nominal = write_scene(tasks.nominal_scene("sugar"), tmp_path / "nominal.json")
+    jar = write_scene(pf.jar_scene(), tmp_path / "jar.json")
+    for method, scene, code in (("mean", nominal, 0), ("rrt", jar, 0), ("mean", jar, 1)):
+        plans = []
+        for engine in ("fast", "reference"):
+            out = tmp_path / f"{method}-{scene.stem}-{engine}.csv"
+            assert cli.main(["plan", "--model", str(model), "--scene", str(scene), "--out",
+                             str(out), "--method", method, "--samples", "300",
+                             "--engine", engine]) == code
+            err = capsys.readouterr().err
+            assert ("reference engine" in err) == (engine == "reference"), err
+            assert out.exists() == (code == 0), err
+            if code == 0:
+                plans.append(planning.read_plan_csv(out))
+            else:                          # through the jar: refused by either engine's checker
+                assert "not collision-free" in err and "obstacle 'jar'" in err, err
+        for a, b in zip(*plans):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-8)
+    cases = tasks.write_cases(tmp_path / "cases.json", [("nominal", tasks.nominal_scene("sugar"))])
+    rows = {}
+    for engine in ("fast", "reference"):
+        out = tmp_path / f"results-{engine}.csv"
+        assert cli.main(["experiment", "--cases", str(cases), "--out", str(out), "--model",
+                         str(model), "--methods", "mean", "rrt", "--samples", "300",
+                         "--jobs", "1", "--judge", "contact", "--feasibility-samples", "0",
+                         "--quiet", "--engine", engine]) == 0
+        rows[engine] = experiment.read_results(out)
+    cols = ["case", "method", "feasible", "success", "collided", "samples", "status"]
+    pd.testing.assert_frame_equal(rows["fast"][cols], rows["reference"][cols])
+    np.testing.assert_allclose(rows["reference"]["cost"], rows["fast"]["cost"], rtol=1e-9)
+    helps = []
+    for command in ("plan", "experiment"):
+        with pytest.raises(SystemExit):
+            cli.build_parser().parse_args([command, "--help"])
+        helps.append(" ".join(capsys.readouterr().out.split()))
+    assert all("--engine {fast,reference}" in h and "NumPy/SciPy definitions" in h for h in helps)
 
 
 def test_judge_choices_of_the_cli_are_the_evaluators():
