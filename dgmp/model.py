@@ -731,18 +731,19 @@ class CostMetric:
                                  f"{last_slots.shape}: expected ({len(X2)},), one per row of X2")
         if len(t1) == 0:
             return np.zeros(0)
+        if self.engine == "fast":
+            from . import fastcost
+            out = fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), last, last_slots,
+                                     *self._kernel_args())
+            if not self.user_terms:
+                return out
         given = last_slots[dst] == t2 if len(last) else np.zeros(len(t1), bool)   # last terms
-        if self.engine == "reference":       # H at every term, Sec. 3.2.2
-            out = _edge_term_sums(X1, X2, src, dst, t1, t2, given,
-                                  lambda P, s: self(P, s) + float(add))
-            out[given] += last[dst[given]]
-            return out
-        from . import fastcost
-        out = fastcost.edge_sums(X1, X2, src, dst, t1, t2, float(add), last, last_slots,
-                                 *self._kernel_args())
-        if self.user_terms:                  # a given last term holds them already
-            out += _edge_term_sums(X1, X2, src, dst, t1, t2, given,
-                                   lambda P, s: self._user_values(P, s).sum(axis=1))
+        if self.engine == "fast":            # a given last term holds the user terms already
+            return out + _edge_term_sums(X1, X2, src, dst, t1, t2, given,
+                                         lambda P, s: self._user_values(P, s).sum(axis=1))
+        out = _edge_term_sums(X1, X2, src, dst, t1, t2, given,       # H at every term, Sec. 3.2.2
+                              lambda P, s: self(P, s) + float(add))
+        out[given] += last[dst[given]]
         return out
 
     def linearize(self, Q: np.ndarray, t: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
