@@ -36,7 +36,12 @@ switch, ``engine``, selects between them (:data:`ENGINES`):
   (the collision checker's bounds);
 * ``"reference"``: the NumPy/SciPy definitions only (:meth:`dgmp.model.CostMetric.terms`,
   :func:`dgmp.guide.lm_iterations_numpy`, ``Checker._bounds_numpy``), no compiled kernel
-  called.
+  called; MC-RRM is then :func:`dgmp.mcrrm_reference.plan_mcrrm_reference`, the paper's
+  Sec. 3.2.1 one sample at a time (scipy's Dijkstra, brute-force nearest nodes), where the fast
+  engine runs :func:`dgmp.mcrrm.plan_mcrrm` (batches, shared nodes, lazy checks, pruning).
+
+The problem carries its engine (``PlanningProblem.engine``), so ``planning.plan_problem``
+picks the planner by it.
 
 ``TaskModel.cost(scene, engine=...)``, ``collision.Checker(scene, engine=...)``,
 ``planning.build_problem(..., engine=...)``, ``planning.plan(..., engine=...)``,

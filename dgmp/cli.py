@@ -57,10 +57,11 @@ parsing the command line does not load PyBullet)."""
 
 ENGINE_CHOICES = ("fast", "reference")
 """``--engine`` of ``plan`` and ``experiment`` (``dgmp.ENGINES``: the compiled kernels or the
-NumPy/SciPy definitions of H, the guiding path and the collision checker)."""
-ENGINE_HELP = ("the engine of the cost metric H, the guiding path and the collision checker: "
-               "fast (default, the compiled kernels) or reference (the NumPy/SciPy definitions "
-               "only, equal to the compiled ones to rounding, slower)")
+NumPy/SciPy definitions of H, the guiding path, the collision checker and MC-RRM)."""
+ENGINE_HELP = ("the engine of the cost metric H, the guiding path, the collision checker and "
+               "MC-RRM: fast (default, the compiled kernels and dgmp.mcrrm) or reference (the "
+               "NumPy/SciPy definitions only, equal to the compiled ones to rounding, and the "
+               "sequential MC-RRM of dgmp.mcrrm_reference; much slower)")
 
 RENDER_CAMERAS = ("front", "side", "top", "behind", "close")
 """The camera presets of ``dgmp render`` (``dgmp.sim.CAMERAS``; named here so that parsing the

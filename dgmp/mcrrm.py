@@ -179,7 +179,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from dgmp import fastknn, fastpath
+from dgmp import check_engine, fastknn, fastpath
 
 CostFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CollisionFn = Callable[[np.ndarray], np.ndarray]
@@ -225,6 +225,10 @@ class PlanningProblem:
         the guide's own arc length. A guide repaired around an obstacle jumps where the
         obstacle forces a detour (:func:`dgmp.planning.repaired_problem`); it keeps the arc
         length of the unrepaired guiding path, so a jump is not progress.
+    engine : str
+        ``"fast"`` or ``"reference"`` (:data:`dgmp.ENGINES`): the engine its cost and collision
+        callables were built with; ``dgmp.planning.plan_problem`` plans a reference problem
+        with the reference MC-RRM (:mod:`dgmp.mcrrm_reference`).
 
     Raises
     ------
@@ -242,9 +246,11 @@ class PlanningProblem:
     edge_free: EdgeFn
     cost_bound: CostFn | None = None
     arclength: np.ndarray | None = None
+    engine: str = "fast"
     guide_tree: cKDTree = field(init=False, repr=False)
 
     def __post_init__(self):
+        check_engine(self.engine)
         lower = np.array(self.lower, dtype=float)
         upper = np.array(self.upper, dtype=float)
         guide = np.array(self.guide, dtype=float)

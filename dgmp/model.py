@@ -855,6 +855,40 @@ def _edge_term_sums(X1: np.ndarray, X2: np.ndarray, src: np.ndarray, dst: np.nda
     return out
 
 
+@dataclass(frozen=True)
+class LinkHeightTerm:
+    """A cost term of one's own (:meth:`CostMetric.with_term`): keep a link low.
+
+    ``weight · max(z(θ) - height, 0)²``, z(θ) the height of the link's frame origin
+    (:func:`dgmp.robot.fk`), metres; 0 at or below ``height``, whatever the slot.
+
+    Attributes
+    ----------
+    link : str
+        A link of :data:`dgmp.robot.LINK_NAMES`, e.g. ``"RElbow"``.
+    height : float
+        Height above the floor below which the term is 0, metres (e.g. the table top).
+    weight : float
+        Units of H per square metre.
+    """
+
+    link: str = "RElbow"
+    height: float = 0.0
+    weight: float = 1000.0
+
+    def __post_init__(self):
+        if self.link not in robot.LINK_NAMES:
+            raise ValueError(f"link: expected one of {list(robot.LINK_NAMES)}, got {self.link!r}")
+        if not (math.isfinite(self.height) and math.isfinite(self.weight) and self.weight >= 0):
+            raise ValueError(f"height, weight: expected finite numbers, weight >= 0, got "
+                             f"{self.height!r}, {self.weight!r}")
+
+    def __call__(self, Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The term for configurations Q (N, 6), radians, at slots t (N,): shape (N,)."""
+        z = robot.fk(Q).frame(self.link)[:, 2, 3]
+        return self.weight * np.maximum(z - self.height, 0.0) ** 2
+
+
 def _check_demos(demos: Sequence, names: Sequence[str], tool: str) -> None:
     """Raise ValueError naming the demonstration and field that cannot be learned from.
 

@@ -428,7 +428,7 @@ def build_problem(model, scene, checker: Checker | None = None, *, engine: str =
     return PlanningProblem(lower=robot.LOWER, upper=robot.UPPER, guide=path, guide_cov=cov,
                            cost=FlooredCost(H, cost_floor), in_collision=CheckerCollision(checker),
                            edge_free=CheckerEdges(checker, edge_step),
-                           cost_bound=JointTermBound(model, cost_floor, engine))
+                           cost_bound=JointTermBound(model, cost_floor, engine), engine=engine)
 
 
 def stop_threshold(problem: PlanningProblem, excess: float | None = None) -> float | None:
@@ -499,7 +499,15 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     Raises
     ------
     ValueError
-        An unknown method or option, or a start or goal in collision (sampling planners).
+        An unknown method or option, a start or goal in collision (sampling planners), or an
+        option the reference MC-RRM does not have.
+
+    Notes
+    -----
+    A problem built with ``engine="reference"`` is planned by ``"mcrrm"`` with the reference
+    MC-RRM (:func:`dgmp.mcrrm_reference.plan_mcrrm_reference`, Sec. 3.2.1 one sample at a time);
+    ``"mcrrm-repair"`` has no reference planner (its time rule is the fast planner's); the other
+    methods run their own code on the problem's reference cost and checker.
     """
     if method not in METHODS:
         raise ValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
@@ -516,6 +524,11 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
              "prm": (PRMOptions, plan_prm), "rrt": (RRTOptions, plan_rrt),
              "rrt-connect": (RRTConnectOptions, plan_rrt_connect)}
     kind, run = kinds[method]
+    if problem.engine == "reference" and method in ("mcrrm", "mcrrm-repair"):
+        if method == "mcrrm-repair":
+            raise ValueError("engine: method 'mcrrm-repair' has no reference planner (its time "
+                             "rule 'parent' is dgmp.mcrrm's); use engine 'fast'")
+        from dgmp.mcrrm_reference import plan_mcrrm_reference as run
     known = set(kind.__dataclass_fields__)
     unknown = sorted(set(options) - known)
     if unknown:

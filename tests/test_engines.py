@@ -187,6 +187,35 @@ def test_reference_engine_calls_no_compiled_kernel(sugar, monkeypatch):
         Checker(scene)
 
 
+def test_a_reference_problem_is_planned_by_the_reference_mcrrm(monkeypatch):
+    """plan_problem runs dgmp.mcrrm_reference for "mcrrm" on a problem built with the reference
+    engine (and dgmp.mcrrm on a fast one); "mcrrm-repair" has no reference planner."""
+    from dgmp import mcrrm_reference
+
+    calls = []
+    real = mcrrm_reference.plan_mcrrm_reference
+
+    def spy(problem, options, rng):
+        calls.append(problem.engine)
+        return real(problem, options, rng)
+
+    monkeypatch.setattr(mcrrm_reference, "plan_mcrrm_reference", spy)
+    hand, scene = pf.hand_model(), pf.jar_scene()
+    ref = planning.build_problem(hand, scene, engine="reference")
+    assert ref.engine == "reference"
+    plan = planning.plan_problem(ref, "mcrrm", samples=300, seed=0)
+    assert calls == ["reference"] and plan.method == "mcrrm"
+    if plan.solved:
+        assert plan.cost == pytest.approx(mcrrm.trajectory_cost(ref, plan.q, plan.t), rel=1e-9)
+    planning.plan_problem(planning.build_problem(hand, scene), "mcrrm", samples=300, seed=0)
+    assert calls == ["reference"]                                    # the fast one: not called
+    with pytest.raises(ValueError, match="mcrrm-repair"):
+        planning.plan_problem(ref, "mcrrm-repair", samples=300, seed=0)
+    with pytest.raises(ValueError, match="engine"):
+        mcrrm.PlanningProblem(ref.lower, ref.upper, ref.guide, ref.guide_cov, ref.cost,
+                              ref.in_collision, ref.edge_free, engine="slow")
+
+
 # --- a cost term of one's own ----------------------------------------------------------------
 
 def test_a_user_term_adds_exactly_its_value_in_both_engines(sugar, problems):
@@ -293,3 +322,16 @@ def test_with_term_refuses_bad_terms(sugar):
         inplace = m.cost(scene, engine=engine).with_term(lambda Q, t: Q.fill(0.0), "writes")
         with pytest.raises(ValueError, match="read-only"):
             inplace(Q, t)
+
+
+def test_link_height_term_is_the_elbow_term_and_checks_its_arguments(sugar):
+    """model.LinkHeightTerm("RElbow", table height, 1000) is the tests' elbow term; bad links and
+    weights are refused."""
+    m, _ = sugar
+    Q = np.random.default_rng(3).uniform(robot.LOWER, robot.UPPER, (200, 6))
+    term = model.LinkHeightTerm("RElbow", TABLE_HEIGHT, ELBOW_WEIGHT)
+    np.testing.assert_allclose(term(Q, np.zeros(200, int)), elbow_height(Q, None), rtol=1e-14)
+    with pytest.raises(ValueError, match="link"):
+        model.LinkHeightTerm("elbow")
+    with pytest.raises(ValueError, match="weight"):
+        model.LinkHeightTerm("RElbow", 0.0, -1.0)
