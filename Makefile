@@ -7,6 +7,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # QUICK=1 runs every notebook with its small-budget parameters (local previews only).
 QUICK ?= 0
+# ENGINE=reference runs the chapters that have an ENGINE parameter on the NumPy/SciPy engine.
+ENGINE ?= fast
 NB_TIMEOUT ?= 5400
 # `make bench` prints a benchmark of dgmp.bench: plan (default), learn, collision, sugar or judge.
 BENCH ?= plan
@@ -25,7 +27,7 @@ $(STAMP): environment.lock pyproject.toml
 	@touch $(STAMP)
 
 book: $(STAMP)
-	$(BIN)/python -m dgmp.book --quick $(QUICK) --timeout $(NB_TIMEOUT)
+	$(BIN)/python -m dgmp.book --quick $(QUICK) --engine $(ENGINE) --timeout $(NB_TIMEOUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest

@@ -104,7 +104,8 @@ def stage_mathjax(dest: Path) -> None:
         shutil.copytree(es5 / sub, dest / sub)
 
 
-def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path = ROOT) -> dict:
+def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path = ROOT,
+            engine: str = "fast") -> dict:
     """Execute each notebook into ``dest`` with papermill; return per-notebook results.
 
     Parameters
@@ -117,6 +118,9 @@ def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path 
         Pass ``QUICK=True`` to every notebook (small budgets for local previews).
     timeout : int
         Per-cell execution timeout in seconds.
+    engine : str
+        ``"fast"`` or ``"reference"`` (:data:`dgmp.ENGINES`): passed as ``ENGINE`` to every
+        notebook whose parameters cell has one.
 
     Returns
     -------
@@ -124,6 +128,10 @@ def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path 
         ``{name: {"seconds": float, "ok": bool, "error": str | None}}``.
     """
     import papermill
+
+    from dgmp import check_engine
+
+    check_engine(engine)
 
     # The kernels must use matplotlib's inline backend so figures become images; an inherited
     # MPLBACKEND=Agg would make them print as "<Figure size ...>" text instead.
@@ -135,9 +143,12 @@ def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path 
         print(f"[book] executing {name} ...", flush=True)
         start = time.perf_counter()
         error = None
+        parameters = {"QUICK": True} if quick else {}
+        if engine != "fast" and "ENGINE" in papermill.inspect_notebook(str(src)):
+            parameters["ENGINE"] = engine
         try:
             papermill.execute_notebook(
-                str(src), str(out), parameters={"QUICK": True} if quick else {},
+                str(src), str(out), parameters=parameters,
                 kernel_name="python3", cwd=str(out.parent), execution_timeout=timeout,
                 progress_bar=False, log_output=False,
             )
@@ -279,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dgmp.book", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", type=int, default=0, help="1: run notebooks with QUICK=True")
     parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout, seconds")
+    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
+                        help="ENGINE of the chapters that have one (dgmp.ENGINES)")
     parser.add_argument("--only", nargs="*", help="execute only these notebooks (paths without suffix)")
     parser.add_argument("--screenshots", action="store_true",
                         help="only check the built book in headless Chromium (after a build)")
@@ -304,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     stage(dest)
     names = notebooks()
     todo = execution_order(names if not args.only else [n for n in names if n in args.only])
-    results = execute(todo, dest, bool(args.quick), args.timeout)
+    results = execute(todo, dest, bool(args.quick), args.timeout, engine=args.engine)
     write_status(results, dest, bool(args.quick))
     failed = [n for n, r in results.items() if not r["ok"]]
     if failed:
