@@ -305,7 +305,10 @@ def _plan(args) -> int:
     where = _where(args)
     check_model_fits(m, args.model, sc.task, [(where, sc)])
     ds = None
-    if args.method == "dmp":           # DMPs with obstacle avoidance, learned from the demos
+    from dgmp import methods as registry
+
+    entry = registry.get(args.method)
+    if entry.kind == "demos":          # DMPs with obstacle avoidance, learned from the demos
         from dgmp import demos
 
         ds = demos.load_demonstrations(args.demos if args.demos is not None
@@ -315,13 +318,12 @@ def _plan(args) -> int:
     print(f"planning {where} with {args.method} (up to {args.samples} samples, seed {seed}"
           f"{engine}) ...", file=sys.stderr)
     problem = planning.build_problem(m, sc, engine=args.engine)
-    if args.method == "dmp":
-        from dgmp import dmp
-
-        p = dmp.plan_dmp(m, sc, ds, problem=problem)
+    if entry.kind == "demos":
+        p = entry.resolve_planner()(m, sc, ds, problem=problem)
     else:
+        kind = entry.resolve_options()
         options = ({"progress": _PlanProgress(args.method)}
-                   if args.method in ("mcrrm", "mcrrm-repair") else {})
+                   if kind is not None and "progress" in kind.__dataclass_fields__ else {})
         p = planning.plan_problem(problem, method=args.method, samples=args.samples,
                                   seed=seed, seconds=args.seconds, **options)
     seconds = time.perf_counter() - start
@@ -481,9 +483,8 @@ def _experiment(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with one sub-command per pipeline step."""
-    from dgmp.planning import METHODS
+    from dgmp.methods import NAMES as methods  # every planning method (dgmp.methods.REGISTRY)
 
-    methods = (*METHODS, "dmp")  # every planning method, and the DMP peer (dgmp.dmp)
     parser = argparse.ArgumentParser(
         prog="dgmp", description="Demonstration-guided motion planning.",
         epilog="Exit status: 0 success; 1 no plan, a failed plan or an internal error (one line; "

@@ -54,6 +54,7 @@ import numpy as np
 import pandas as pd
 
 from dgmp import check_engine, planning
+from dgmp import methods as registry
 from dgmp import evaluate as ev
 from dgmp.collision import Checker
 from dgmp.report import PAPER_SUCCESS, format_rate, intervals_overlap, wilson_interval
@@ -248,10 +249,9 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             try:
                 options = ({"converge_window": converge_window}
                            if method in planning.ROADMAP_METHODS else {})
-                if method == "dmp":       # a peer LfD method, not a sampling planner
-                    from dgmp import dmp
-
-                    plan = dmp.plan_dmp(model, scene, demos, problem=problem)
+                entry = registry.get(method)
+                if entry.kind == "demos":  # a peer LfD method (DMP), not a sampling planner
+                    plan = entry.resolve_planner()(model, scene, demos, problem=problem)
                 else:
                     if seconds is not None:  # a wall-clock budget (chapter 8)
                         options["seconds"] = seconds
@@ -451,13 +451,13 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         raise ValueError("cases: case ids must be unique")
     if not methods:
         raise ValueError("methods: expected at least one method")
-    bad = [m for m in methods if m not in (*planning.METHODS, "dmp")]
+    bad = [m for m in methods if m not in registry.NAMES]
     if bad:
-        raise ValueError(f"methods: expected names from {[*planning.METHODS, 'dmp']}, "
-                         f"got {bad}")
-    if "dmp" in methods and demos is None:
-        raise ValueError("demos: method 'dmp' needs the demonstrations the model was learned "
-                         "from")
+        raise ValueError(f"methods: expected names from {list(registry.NAMES)}, got {bad}")
+    needs = [m for m in methods if registry.get(m).kind == "demos"]
+    if needs and demos is None:
+        raise ValueError(f"demos: method {needs[0]!r} needs the demonstrations the model was "
+                         f"learned from")
     if int(jobs) != jobs or jobs < 1:
         raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
     if int(samples) != samples or samples < 1:
@@ -859,11 +859,9 @@ PAPER_PLAN_SECONDS = {"no_obstacle": 1.5, "obstacle": 410.0}
 one (100,000 samples)."""
 PAPER_LEARN_SECONDS = 42.0
 """The paper's learning time for the sugar task (Sec. 4)."""
-METHOD_LABELS = {"mcrrm": "DGMP (MC-RRM)", "mcrrm-repair": "DGMP, repaired guide (ours)",
-                 "mean": "mean trajectory", "rrt": "RRT", "rrt-connect": "RRT-Connect",
-                 "prm": "PRM"}
-"""Display names of the methods."""
-BESIDE_PAPER = {"mcrrm-repair": "mcrrm"}
+METHOD_LABELS = registry.labels()
+"""Display names of the methods (:data:`dgmp.methods.REGISTRY`)."""
+BESIDE_PAPER = {n: m.beside for n, m in registry.REGISTRY.items() if m.beside}
 """Our variants, each shown beside the paper's result of the method it varies (never as a
 replication of that number)."""
 VARIANT_NOTE = "ours beside the paper's DGMP"

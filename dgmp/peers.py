@@ -103,6 +103,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from dgmp import methods as registry
 from dgmp.mcrrm import (Plan, PlanningProblem, check_endpoints, checked_cost, default_d_max,
                         edge_cost, expand_path, time_index, trajectory_cost)
 
@@ -112,8 +113,9 @@ __all__ = ["PLANNERS", "METHODS", "OMPLOptions", "AlignedCost", "plan_ompl", "pl
 PLANNERS = {"rrtstar": "RRTstar", "informedrrtstar": "InformedRRTstar",
             "sorrtstar": "SORRTstar", "bitstar": "BITstar", "prmstar": "PRMstar"}
 """Our planner names and the OMPL class (``ompl.geometric``) of each."""
-METHODS = tuple(f"ompl-{name}" for name in PLANNERS)
-"""Method names of :func:`dgmp.planning.plan_problem`: ``"ompl-rrtstar"``, ..."""
+METHODS = registry.names("ompl")
+"""Method names of :func:`dgmp.planning.plan_problem`: ``"ompl-rrtstar"``, ... (declared in
+:data:`dgmp.methods.REGISTRY`; ``"ompl-<key>"`` for each key of :data:`PLANNERS`)."""
 
 
 @dataclass(frozen=True)

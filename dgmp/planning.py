@@ -90,8 +90,7 @@ from time import perf_counter
 import numpy as np
 
 from dgmp import check_engine, fastcost, features, robot, tasks
-from dgmp.baselines import (PRMOptions, RRTConnectOptions, RRTOptions, plan_mean, plan_prm,
-                            plan_rrt, plan_rrt_connect)
+from dgmp import methods as registry
 from dgmp.collision import Checker
 from dgmp.guide import guiding_path
 from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, guide_arclength,
@@ -115,12 +114,12 @@ MAX_JOINT_SPEED = 2.0
 """Joint speed limit of an executed trajectory, rad/s."""
 MAX_TOOL_ACCEL = 3.0
 """Acceleration limit of the tool points in an executed trajectory, m/s² (module docstring)."""
-METHODS = ("mcrrm", "mcrrm-repair", "prm", "rrt", "rrt-connect", "mean", "ompl-rrtstar",
-           "ompl-informedrrtstar", "ompl-sorrtstar", "ompl-bitstar", "ompl-prmstar")
-"""Planning methods of :func:`plan` (and ``dgmp plan --method``)."""
-ROADMAP_METHODS = ("mcrrm", "mcrrm-repair", "prm")
+METHODS = registry.names("problem", "ompl")
+"""Planning methods of :func:`plan_problem` and :func:`plan`: those of :data:`dgmp.methods.REGISTRY`
+that plan a built problem (all but the DMP peer, which plans from the demonstrations)."""
+ROADMAP_METHODS = tuple(n for n in METHODS if registry.get(n).stopping_rule)
 """The methods that take the stopping rule (``converge_window``, ...)."""
-VIA_METHODS = ("rrt", "rrt-connect")
+VIA_METHODS = tuple(n for n in METHODS if registry.get(n).via)
 """The methods told the task's key poses (``via``, :mod:`dgmp.baselines`)."""
 CONVERGE_WINDOW = 10_000
 """Default stopping rule of the roadmap planners on the robot: the window, samples."""
@@ -470,6 +469,7 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     ----------
     problem : PlanningProblem
     method : str
+        A method of :data:`METHODS` (declared in :data:`dgmp.methods.REGISTRY`):
         ``"mcrrm"`` (:func:`dgmp.mcrrm.plan_mcrrm`), ``"mcrrm-repair"`` (ours, not the paper's:
         MC-RRM from the guiding path repaired around the obstacles, :func:`repaired_problem`,
         with the time-monotone alignment ``time_rule="parent"`` of ``dgmp.mcrrm`` unless
@@ -511,19 +511,14 @@ def plan_problem(problem: PlanningProblem, method: str = "mcrrm", samples: int =
     """
     if method not in METHODS:
         raise ValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
-    if method == "mean":
+    entry = registry.get(method)
+    run, kind = entry.resolve_planner(), entry.resolve_options()
+    if entry.kind == "ompl":          # OMPL's planners (dgmp.peers, chapter 8), imported lazily
+        return run(problem, method, samples, seed, seconds, **options)
+    if kind is None:                  # the mean trajectory
         if options:
-            raise ValueError(f"options: the mean baseline takes none, got {sorted(options)}")
-        return plan_mean(problem)
-    if method.startswith("ompl-"):  # OMPL's planners (dgmp.peers, chapter 8), imported lazily
-        from dgmp import peers
-
-        return peers.plan_method(problem, method, samples, seed, seconds, **options)
-    kinds = {"mcrrm": (MCRRMOptions, plan_mcrrm),
-             "mcrrm-repair": (MCRRMOptions, plan_mcrrm_repaired),
-             "prm": (PRMOptions, plan_prm), "rrt": (RRTOptions, plan_rrt),
-             "rrt-connect": (RRTConnectOptions, plan_rrt_connect)}
-    kind, run = kinds[method]
+            raise ValueError(f"options: method {method!r} takes none, got {sorted(options)}")
+        return run(problem)
     if problem.engine == "reference" and method in ("mcrrm", "mcrrm-repair"):
         if method == "mcrrm-repair":
             raise ValueError("engine: method 'mcrrm-repair' has no reference planner (its time "

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dgmp import methods as registry
+
 DIRECTORY = Path("../book/results")
 """Default directory of the result files, relative to the notebooks' working directory."""
 
@@ -265,11 +267,10 @@ CASE_SETS = {"committed": "", "held-out": "heldout."}
 """Chapter 6's case sets, by the name the table shows, and where their figures are recorded
 (``methods.<method>...`` for the committed cases, ``heldout.methods.<method>...`` for the
 held-out ones)."""
-SUGAR_METHODS = (("mcrrm", "DGMP", "rate", "mcrrm"),
-                 ("mcrrm-repair", "DGMP, repaired guide (ours)", "beside", "mcrrm"),
-                 ("mean", "mean trajectory", "rate", "mean"),
-                 ("rrt", "RRT", "rate", "rrt"),
-                 ("rrt-connect", "RRT-Connect", "rate", None))
+SUGAR_METHODS = tuple((name, registry.get(name).label,
+                       "beside" if registry.get(name).beside else "rate",
+                       registry.get(name).beside or registry.get(name).paper)
+                      for name in ("mcrrm", "mcrrm-repair", "mean", "rrt", "rrt-connect"))
 """Chapter 6's methods on the results page: (method, label, kind, method of
 :data:`PAPER_SUCCESS` it is compared with, or None)."""
 

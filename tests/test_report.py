@@ -82,15 +82,15 @@ def test_table_reads_every_value_from_the_results():
     r = row(table, "learning time (7 sugar demos)")
     assert r.paper == "42 s (Sec. 4)" and r.replication == "0.840 s"
     assert r.source == "03_learning.json"
-    r = row(table, "DGMP successes, committed")
+    r = row(table, "DGMP (MC-RRM) successes, committed")
     assert r.replication == "21/24 (88%, 69-96%)" and r.paper == "22/24 (92%, 74-98%) (Sec. 4)"
-    r = row(table, "DGMP successes, held-out")
+    r = row(table, "DGMP (MC-RRM) successes, held-out")
     assert r.replication == "19/27 (70%, 52-84%)" and r.paper == "22/24 (92%, 74-98%) (Sec. 4)"
     assert row(table, "feasible test cases, held-out").replication == "27"
     # change a recorded value: the table follows it (nothing is typed)
     results["06_sugar_experiment"]["methods"]["mcrrm"]["successes"] = 12
     assert row(report.results_table(results),
-               "DGMP successes, committed").replication == "12/24 (50%, 31-69%)"
+               "DGMP (MC-RRM) successes, committed").replication == "12/24 (50%, 31-69%)"
     assert not (table.replication == report.NOT_RUN).any()
 
 
@@ -98,7 +98,7 @@ def test_comparisons_are_computed_from_the_values():
     """Verdicts follow the recorded numbers: rates by interval overlap, Fig. 5 by factor."""
     results = full_results()
     table = report.results_table(results)
-    assert row(table, "DGMP successes, committed").comparison == \
+    assert row(table, "DGMP (MC-RRM) successes, committed").comparison == \
         "overlap: 95% intervals share 74-96%"
     assert row(table, "mean trajectory successes, committed").comparison == \
         "overlap: 95% intervals share 21-31%"                      # 9/24 beside 3/24
@@ -205,7 +205,7 @@ def test_chapters_outside_the_build_are_not_required():
     """Strict checks only the chapters of this build; rows of the others read 'not run'."""
     results = {k: v for k, v in full_results().items() if k in ("03_learning", "05_mcrrm")}
     table = report.results_table(results, chapters=["03_learning", "05_mcrrm", "results"])
-    assert row(table, "DGMP successes, held-out").replication == report.NOT_RUN
+    assert row(table, "DGMP (MC-RRM) successes, held-out").replication == report.NOT_RUN
     assert row(table, "planning time, no obstacle").replication == "0.300 s"
     with pytest.raises(report.MissingResultError, match="06_sugar_experiment"):
         report.results_table(results, chapters=["03_learning", "05_mcrrm", "06_sugar_experiment"])
