@@ -942,8 +942,6 @@ def write_demonstrations(demos, directory: str | Path) -> Path:
     try:
         for d in demos:
             write_demonstration(d, tmp)
-        for p in tmp.iterdir():
-            os.chmod(p, 0o644)                    # atomic_write_text's temporary files are private
         old = None
         if directory.exists():
             old = Path(tempfile.mkdtemp(dir=directory.parent, prefix=f".{directory.name}.old"))

@@ -59,7 +59,7 @@ from dgmp import evaluate as ev
 from dgmp.collision import Checker
 from dgmp.report import PAPER_SUCCESS, format_rate, intervals_overlap, wilson_interval
 from dgmp.mcrrm import EndpointCollision
-from dgmp.scene import atomic_write_text
+from dgmp.files import atomic_path, atomic_write_text
 
 __all__ = ["COLUMNS", "METHODS", "CONVERGE_WINDOW", "blocking_spots", "case_seed", "run_case",
            "with_feasibility", "journal_path", "read_journal",
@@ -652,13 +652,12 @@ def save_plan(path, plan, t, q, fill_time: float | None) -> Path:
     pts = np.zeros((0, np.shape(q)[1])) if pts is None or len(pts) == 0 else np.asarray(pts)
     if len(pts) > SAVED_SAMPLES:
         pts = pts[np.linspace(0, len(pts) - 1, SAVED_SAMPLES).astype(int)]
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, t=np.asarray(t, float), q=np.asarray(q, float),
-                        slots=np.asarray(plan.t), path_q=np.asarray(plan.q, float),
-                        samples=pts.astype(float), cost=float(plan.cost),
-                        seconds=float(plan.seconds), n_samples=int(plan.samples),
-                        fill_time=math.nan if fill_time is None else float(fill_time))
-    os.replace(tmp, path)
+    with atomic_path(path, ".npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, t=np.asarray(t, float), q=np.asarray(q, float),
+                            slots=np.asarray(plan.t), path_q=np.asarray(plan.q, float),
+                            samples=pts.astype(float), cost=float(plan.cost),
+                            seconds=float(plan.seconds), n_samples=int(plan.samples),
+                            fill_time=math.nan if fill_time is None else float(fill_time))
     return path
 
 

@@ -71,7 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmp import ENGINES, align, check_engine, features, robot
+from dgmp import ENGINES, align, check_engine, features, files, robot
 
 __all__ = ["LearnOptions", "TaskModel", "CostMetric", "default_landmarks", "learn", "phase_slots",
            "MODEL_FORMAT", "ENGINES"]
@@ -267,14 +267,8 @@ class TaskModel:
         for name in _HISTORY_FIELDS:
             arrays[f"history_{name}"] = np.array([getattr(r, name) for r in self.history],
                                                  dtype=str if name == "metric" else float)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
-            tmp.replace(path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with files.atomic_path(path, ".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
         return path
 
     @classmethod

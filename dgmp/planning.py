@@ -82,8 +82,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import tempfile
 from pathlib import Path
 from time import perf_counter
 
@@ -92,6 +90,7 @@ import numpy as np
 from dgmp import check_engine, fastcost, features, robot, tasks
 from dgmp import methods as registry
 from dgmp.collision import Checker
+from dgmp.files import atomic_write_text
 from dgmp.guide import guiding_path
 from dgmp.mcrrm import (MCRRMOptions, Plan, PlanningProblem, convergence_stop, guide_arclength,
                         plan_mcrrm, trajectory_cost)
@@ -818,19 +817,6 @@ def anytime_figures(plan: Plan, marks=(1_000, 10_000, 100_000), rtol: float = 0.
 # Plan files
 # --------------------------------------------------------------------------------------------
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_plan_csv(path, t: np.ndarray, q: np.ndarray) -> Path:
     """Write a timed joint trajectory as ``PLAN.csv``, atomically.
 
@@ -864,7 +850,7 @@ def write_plan_csv(path, t: np.ndarray, q: np.ndarray) -> Path:
         raise ValueError("t: times must increase strictly")
     lines = [",".join(("t",) + tuple(robot.JOINT_NAMES))]
     lines += [f"{ti:.6f}," + ",".join(f"{v:.9f}" for v in qi) for ti, qi in zip(t, q)]
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines) + "\n", newline="")
     return path
 
 

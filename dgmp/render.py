@@ -14,14 +14,13 @@ chapters use :func:`plan_animations` and :func:`animation_html`.
 from __future__ import annotations
 
 import dataclasses
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from dgmp import robot
+from dgmp.files import atomic_path
 from dgmp.scene import Scene
 
 __all__ = ["FORMATS", "camera", "frame_times", "execution_frames", "write_animation",
@@ -200,23 +199,12 @@ def write_animation(path, images, fps: float = 10.0) -> Path:
         raise ValueError(f"size: MP4 needs an even width and height, got {w}x{h}")
     if not fps > 0:
         raise ValueError(f"fps: expected a positive number, got {fps!r}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=kind)
-    os.close(fd)
-    try:
+    with atomic_path(path, kind) as tmp:
         if kind == ".gif":
             iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
         else:
             iio.imwrite(tmp, np.stack(frames), plugin="FFMPEG", extension=".mp4", fps=fps,
                         codec="libx264", macro_block_size=2, quality=7)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)           # mkstemp's file is private; a result is not
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

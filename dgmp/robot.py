@@ -102,12 +102,12 @@ is soft and may touch the table).
 from __future__ import annotations
 
 import functools
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from dgmp import files
 
 __all__ = [
     "JOINT_NAMES", "LOWER", "UPPER", "REST_Q", "HIP_HEIGHT", "LINK_NAMES",
@@ -1456,13 +1456,6 @@ def urdf_string(tool="spoon", mesh_paths: dict | None = None) -> str:
     return "\n".join(parts)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def write_urdf(path, tool="spoon") -> Path:
     """Write the robot (visual + collision shapes) as a URDF that PyBullet loads.
 
@@ -1489,6 +1482,6 @@ def write_urdf(path, tool="spoon") -> Path:
     names = {}
     for stem, text in urdf_meshes(tool).items():
         names[stem] = f"{path.stem}_{stem}.obj"
-        _write_atomic(path.parent / names[stem], text)
-    _write_atomic(path, urdf_string(tool, names))
+        files.atomic_write_text(path.parent / names[stem], text)
+    files.atomic_write_text(path, urdf_string(tool, names))
     return path

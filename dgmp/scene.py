@@ -46,12 +46,12 @@ from __future__ import annotations
 import difflib
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from dgmp.files import atomic_write_text  # noqa: F401 (scene.atomic_write_text, kept for callers)
 
 __all__ = [
     "Pose", "Obstacle", "Table", "Vessel", "Scene", "BOWL", "CUP", "CHAIR_HALF_EXTENTS",
@@ -447,32 +447,6 @@ def pose_from_json(obj, where: str) -> Pose:
     source, _, fld = where.rpartition(": ")
     rd = _Reader(source or "<pose>", None)
     return rd.pose(obj, fld or where)
-
-
-def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (temporary file in the same directory, then rename).
-
-    Parameters
-    ----------
-    path : str or Path
-    text : str
-
-    Returns
-    -------
-    Path
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def to_json(scene: Scene) -> dict:

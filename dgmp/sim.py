@@ -49,6 +49,7 @@ import numpy as np
 import pybullet as pb
 
 from dgmp import robot
+from dgmp.files import atomic_path, atomic_write_text
 from dgmp.scene import BOWL, CHAIR_HALF_EXTENTS, CUP, TASK_TOOL, Scene, vessel_mesh
 
 __all__ = ["World", "Camera", "CAMERAS", "cache_dir", "simulate_sugar", "SugarResult", "JUDGES",
@@ -81,10 +82,7 @@ def _cached_file(text: str, stem: str, suffix: str) -> Path:
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     path = cache_dir() / f"{stem}-{digest}{suffix}"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        atomic_write_text(path, text)
     return path
 
 
@@ -753,10 +751,8 @@ def spoon_fill(seed: int = FILL_SEED) -> np.ndarray:
         P = np.load(path)
     else:
         P = _make_fill(seed)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npy")
-        os.close(fd)
-        np.save(tmp, P)
-        os.replace(tmp, path)
+        with atomic_path(path, ".npy") as tmp, open(tmp, "wb") as fh:
+            np.save(fh, P)
     _FILLS[seed] = P
     return P.copy()
 

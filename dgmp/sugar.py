@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from dgmp import robot, sim
+from dgmp import files, robot, sim
 from dgmp.scene import BOWL, CUP
 
 __all__ = ["TiltSpill", "tilt_spill", "tilt_spill_curve", "CURVE_FILE", "spill_curves",
@@ -552,10 +552,9 @@ def save_validation_plans(plans_dir, cases, methods, per_method: int = 2, result
                 continue
             kept[group] = kept.get(group, 0) + 1
             dst = out / src.name
-            tmp = dst.with_name(f".{dst.stem}.tmp.npz")
-            np.savez_compressed(tmp, t=plan["t"], q=plan["q"], fill_time=plan["fill_time"],
-                                scene=json.dumps(scenes.to_json(sc)))
-            tmp.replace(dst)
+            with files.atomic_path(dst, ".npz") as tmp, open(tmp, "wb") as fh:
+                np.savez_compressed(fh, t=plan["t"], q=plan["q"], fill_time=plan["fill_time"],
+                                    scene=json.dumps(scenes.to_json(sc)))
             written.append(dst)
     return written
 
@@ -682,7 +681,7 @@ def _write_curves(path, tilts, jobs: int = 1) -> None:
     import io
     from concurrent.futures import ProcessPoolExecutor
 
-    from dgmp.scene import atomic_write_text
+    from dgmp.files import atomic_write_text
 
     tasks = [(float(a), axis) for axis in TILT_AXES for a in tilts]
     clock = _time.perf_counter()
@@ -748,7 +747,7 @@ def main(argv=None) -> int:
         ref = pd.read_csv(args.reference, index_col="name") if args.reference else None
         runs = validation_set(demos.load_demonstrations(repo / "data" / "demos" / "sugar"))
         table = agreement(runs + validation_plans(), reference=ref, jobs=args.jobs)
-        from dgmp.scene import atomic_write_text
+        from dgmp.files import atomic_write_text
 
         atomic_write_text(args.out or repo / "data" / "sugar" / "agreement.csv", table.to_csv())
         print(table.to_string())
