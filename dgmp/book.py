@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dgmp import ENGINES, check_engine
+
 ROOT = Path(__file__).resolve().parents[1]
 STATUS_PACKAGES = ("numpy", "scipy", "pybullet", "pandas", "matplotlib", "trimesh",
                    "papermill", "jupyter-book")
@@ -128,8 +130,6 @@ def execute(names: list[str], dest: Path, quick: bool, timeout: int, root: Path 
         ``{name: {"seconds": float, "ok": bool, "error": str | None}}``.
     """
     import papermill
-
-    from dgmp import check_engine
 
     check_engine(engine)
 
@@ -290,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dgmp.book", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", type=int, default=0, help="1: run notebooks with QUICK=True")
     parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout, seconds")
-    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
+    parser.add_argument("--engine", choices=ENGINES, default="fast",
                         help="ENGINE of the chapters that have one (dgmp.ENGINES)")
     parser.add_argument("--only", nargs="*", help="execute only these notebooks (paths without suffix)")
     parser.add_argument("--screenshots", action="store_true",

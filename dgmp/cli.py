@@ -41,7 +41,7 @@ import time
 import warnings
 from pathlib import Path
 
-from dgmp import __version__
+from dgmp import ENGINES, __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 COST_WARN_FACTOR = 10.0
@@ -55,8 +55,8 @@ JUDGE_CHOICES = ("fast", "reference", "contact")
 """``--judge`` of ``evaluate`` and ``experiment`` (``dgmp.evaluate.JUDGES``; named here so that
 parsing the command line does not load PyBullet)."""
 
-ENGINE_CHOICES = ("fast", "reference")
-"""``--engine`` of ``plan`` and ``experiment`` (``dgmp.ENGINES``: the compiled kernels or the
+ENGINE_CHOICES = ENGINES
+"""``--engine`` of ``plan`` and ``experiment`` (:data:`dgmp.ENGINES`: the compiled kernels or the
 NumPy/SciPy definitions of H, the guiding path, the collision checker and MC-RRM)."""
 ENGINE_HELP = ("the engine of the cost metric H, the guiding path, the collision checker and "
                "MC-RRM: fast (default, the compiled kernels and dgmp.mcrrm) or reference (the "

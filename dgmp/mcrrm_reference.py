@@ -74,14 +74,8 @@ def edge_costs(problem: PlanningProblem, X1: np.ndarray, X2: np.ndarray, t1: np.
     """
     if len(X1) == 0:
         return np.zeros(0)
-    level = t2 == t1
-    n_terms = np.where(level, 1, t2 - t1)                 # t2 - t1 terms, one when level
-    edge = np.repeat(np.arange(len(X1)), n_terms)         # the edge of every term
-    j = np.arange(len(edge)) - np.repeat(np.cumsum(n_terms) - n_terms, n_terms) + 1  # 1, 2, ..
-    t = np.where(level[edge], t1[edge], t1[edge] + j)     # t = t1+1 .. t2 (t1 when level)
-    f = np.where(level[edge], 1.0, j / n_terms[edge])     # (t - t1) / (t2 - t1); x2 when level
-    x = X1[edge] + f[:, None] * (X2 - X1)[edge]           # constant speed along the edge
-    return np.bincount(edge, weights=problem.cost(x, t), minlength=len(X1))  # Σ_t H(x, t)
+    x, t, first = mcrrm._edge_terms(X1, X2, t1, t2)       # the edges' terms, at their slots
+    return np.add.reduceat(problem.cost(x, t), first)     # Σ_t H(x, t) per edge
 
 
 def connection_rule(problem: PlanningProblem, n: int, d_max: float, options: MCRRMOptions):

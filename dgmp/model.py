@@ -625,7 +625,7 @@ class CostMetric:
             from . import fastcost
             names, P = self.model.landmarks, self._n_points
             scene = [j for j, n in enumerate(names) if n not in features.ROBOT_LANDMARKS]
-            torso = [j for j, n in enumerate(names) if n == "torso"]
+            on_robot = [j for j, n in enumerate(names) if n in features.ROBOT_LANDMARKS]
             M, T = len(scene), self.T
             mean = self.model.mean
             sym = [np.ascontiguousarray(0.5 * (w + w.transpose(0, 2, 1))) for w in self.model.weight]
@@ -637,8 +637,8 @@ class CostMetric:
                     self.R.transpose(1, 0, 2).reshape(3, 3 * M),
                     np.einsum("ja,jai->ji", self.o, self.R).reshape(3 * M),
                     local_mean[:, scene], np.stack([sym[1 + j] for j in scene], axis=1)))
-            if torso:                            # already in its own frame: A = W, K̂ = x̂, g = 0
-                j = torso[0]
+            if on_robot:                         # already in its own frame: A = W, K̂ = x̂, g = 0
+                j = on_robot[0]                  # (the kernels take one: the torso)
                 parts.append((sym[1 + j], local_mean[:, j], np.zeros((T, 3 * P)), np.zeros(T)))
             n = 3 * P * len(parts)
             A = np.zeros((T, n, n))
@@ -648,7 +648,7 @@ class CostMetric:
             g = np.concatenate([p[2] for p in parts], axis=1) if parts else np.zeros((T, 0))
             c = sum(p[3] for p in parts) if parts else np.zeros(T)
             args = (np.ascontiguousarray(tool.points @ tool.mount.T), *robot.point_chain(),
-                    robot.walk_steps("torso") - 1 if torso else -1,
+                    robot.walk_steps(names[on_robot[0]]) - 1 if on_robot else -1,
                     np.ascontiguousarray(mean[:, self._blocks[0]]), sym[0],
                     *(np.ascontiguousarray(a, dtype=float) for a in (A, K_hat, g, c)))
             self._fast = args
