@@ -7,10 +7,10 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # QUICK=1 runs every notebook with its small-budget parameters (local previews only).
 QUICK ?= 0
-# ENGINE=reference runs the chapters that have an ENGINE parameter on the NumPy/SciPy engine.
+# ENGINE=reference runs the chapters that have an ENGINE parameter (4 to 7) on the NumPy/SciPy engine.
 ENGINE ?= fast
 NB_TIMEOUT ?= 5400
-# `make bench` prints a benchmark of dgmp.bench: plan (default), learn, collision, sugar or judge.
+# `make bench` prints a benchmark of dgmp.study.bench: plan (default), learn, collision, sugar or judge.
 BENCH ?= plan
 # One BLAS thread per process: on 2 shared cores, threaded BLAS in small matrix products
 # (weighted DTW, batched kinematics) is several times slower, and experiments run in parallel.
@@ -27,13 +27,13 @@ $(STAMP): environment.lock pyproject.toml
 	@touch $(STAMP)
 
 book: $(STAMP)
-	$(BIN)/python -m dgmp.book --quick $(QUICK) --engine $(ENGINE) --timeout $(NB_TIMEOUT)
+	$(BIN)/python -m dgmp.study.book --quick $(QUICK) --engine $(ENGINE) --timeout $(NB_TIMEOUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python -m dgmp.bench $(BENCH)
+	$(BIN)/python -m dgmp.study.bench $(BENCH)
 
 lock:
 	$(BIN)/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras \

@@ -1,5 +1,5 @@
 """``python -m dgmp``: the command-line interface."""
 
-from dgmp.cli import main
+from dgmp.study.cli import main
 
 raise SystemExit(main())

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.spatial.transform import Rotation
 
-from dgmp import robot
-from dgmp.demos import Demonstration
+from dgmp.learning.demos import Demonstration
+from dgmp.world import robot
 
 Pose = namedtuple("Pose", ["position", "quaternion"])
 

@@ -2,12 +2,12 @@
 
 Not a test module (no ``test_`` prefix): ``tests/test_planning.py`` imports it.
 
-The real demonstrations (``dgmp.demos``) are not needed: :data:`KEYFRAMES` are five level spoon
+The real demonstrations (``dgmp.learning.demos``) are not needed: :data:`KEYFRAMES` are five level spoon
 poses on the straight line from 7 cm above the nominal bowl to 9 cm above the nominal cup,
 collision-free in the nominal scene (computed by :func:`carry_keyframes`, which takes ~10 s, so
 they are stored, in ``dgmp.planning.CARRY_KEYFRAMES``); :func:`carry_path` interpolates them in
 joint space (monotone cubic, PCHIP) over T slots. :func:`hand_model` turns that path
-into a :class:`dgmp.model.TaskModel` whose means are exactly the path (joint angles, and the
+into a :class:`dgmp.learning.model.TaskModel` whose means are exactly the path (joint angles, and the
 tool points expressed in the chair, bowl and cup frames of the nominal scene) with constant
 isotropic covariances, so H(path[t], t) = 0 and the guiding path is the path itself.
 
@@ -24,8 +24,9 @@ import functools
 
 import numpy as np
 
-from dgmp import planning, tasks
-from dgmp.collision import Checker
+from dgmp import planning
+from dgmp.world import tasks
+from dgmp.world.collision import Checker
 
 LANDMARKS = ("chair", "bowl", "cup")
 JAR_XY = (0.29, -0.02)

@@ -1,19 +1,11 @@
-"""Tests for dgmp.align: DTW, resampling, statistics, regularisation, the alignment loop."""
+"""Tests for dgmp.learning.align: DTW, resampling, statistics, regularisation, the alignment loop."""
 
 import dtw as dtwpy  # dtw-python, the independent reference implementation (test-only)
 import numpy as np
 import pytest
 
-from dgmp.align import (
-    align,
-    dtw,
-    euclidean_distance,
-    mahalanobis_distance,
-    regularize,
-    statistics,
-    warp_to_reference,
-    weights,
-)
+from dgmp.learning.align import (align, dtw, euclidean_distance, mahalanobis_distance, regularize,
+                                 statistics, warp_to_reference, weights)
 
 # ---------------------------------------------------------------------------
 # synthetic demonstrations with known time warps

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from dgmp.baselines import (GOAL_BIAS, PRMOptions, RRTConnectOptions, RRTOptions,
-                            _drop_collinear, arc_length_times, plan_mean, plan_prm, plan_rrt,
-                            plan_rrt_connect)
-from dgmp.mcrrm import (MCRRMOptions, PlanningProblem, edge_cost, expand_path, plan_mcrrm,
-                        trajectory_cost)
-from dgmp.planar import WALL, planar_problem
+from dgmp.fast.mcrrm import plan_mcrrm
+from dgmp.planning.baselines import (GOAL_BIAS, PRMOptions, RRTConnectOptions, RRTOptions,
+                                     _drop_collinear, arc_length_times, plan_mean, plan_prm,
+                                     plan_rrt, plan_rrt_connect)
+from dgmp.problem import MCRRMOptions, PlanningProblem, edge_cost, expand_path, trajectory_cost
+from dgmp.world.planar import WALL, planar_problem
 
 # a wall across the guiding path with a gap near the top of the square
 GAP_WALL = np.array([[0.45, -0.1], [0.55, -0.1], [0.55, 0.85], [0.45, 0.85]])

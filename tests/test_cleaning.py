@@ -5,8 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgmp import demos, mcrrm, model, planning, robot, sim, tasks, wiping
-from dgmp.collision import Checker
+from dgmp import planning
+from dgmp.judging import wiping
+from dgmp.learning import demos, model
+from dgmp.problem import guide_components
+from dgmp.world import robot, sim, tasks
+from dgmp.world.collision import Checker
 
 DEMOS = Path(__file__).resolve().parents[1] / "data" / "demos" / "cleaning"
 
@@ -80,7 +84,7 @@ def test_cleaning_case_puts_the_bowl_across_the_guide(learned):
     assert ob.size == tasks.CLEANING_BOWL
     assert ob.pose.position[2] == pytest.approx(scene.table.height + ob.size["height"] / 2)
     problem = planning.build_problem(m, scene, wiping.cleaning_checker(scene), guide=guide)
-    hit = np.flatnonzero(mcrrm.guide_components(problem) < 0)
+    hit = np.flatnonzero(guide_components(problem) < 0)
     assert hit.size and wipe.start < hit[0] < wipe.stop
     a = tasks.cleaning_case(offset=(0, 0), jitter=0.02, seed=1).obstacles[0].pose.position
     b = tasks.cleaning_case(offset=(0, 0), jitter=0.02, seed=1).obstacles[0].pose.position

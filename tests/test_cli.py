@@ -15,9 +15,12 @@ import planning_fixtures as pf
 import pytest
 
 import dgmp
-from dgmp import cli, demos, experiment, model, planning, robot, scene, tasks
-from dgmp import experiment as ex
-from dgmp.scene import Obstacle, Pose
+from dgmp import planning
+from dgmp.learning import demos, model
+from dgmp.study import cli, experiment
+from dgmp.study import experiment as ex
+from dgmp.world import robot, scene, tasks
+from dgmp.world.scene import Obstacle, Pose
 
 REPO = Path(__file__).resolve().parent.parent
 SUGAR_DEMOS = REPO / "data" / "demos" / "sugar"
@@ -57,8 +60,10 @@ def test_every_planning_method_is_a_choice_of_plan_and_experiment():
 
 def test_plan_and_experiment_run_rrt_connect_beside_rrt(tmp_path, capsys):
     """`dgmp plan --method rrt-connect` writes a plan; `dgmp experiment` runs all four methods."""
-    from dgmp import experiment, planning, tasks
-    from dgmp.scene import write_scene
+    from dgmp.study import experiment
+    from dgmp import planning
+    from dgmp.world import tasks
+    from dgmp.world.scene import write_scene
 
     model = planning.hand_model().save(tmp_path / "model.npz")
     scene = write_scene(tasks.nominal_scene("sugar"), tmp_path / "scene.json")
@@ -286,7 +291,7 @@ def test_plan_checks_itself_and_warns_on_a_far_costlier_plan(files, capsys, monk
 
 def test_contacts_of_a_message_agree_with_the_reference_clearance(files):
     """planning.contacts names the obstacle hit, and its closest bound is the brute-force clearance."""
-    from dgmp.collision import Checker
+    from dgmp.world.collision import Checker
 
     sc = scene.read_scene(files / "blocked.json")
     checker = Checker(sc, "spoon")
@@ -439,6 +444,13 @@ def test_journal_belongs_to_its_run(tmp_path):
         ex.run(cases, model, journal=journal, resume=True, **dict(kw, seed=1))
     with pytest.raises(ValueError, match="other settings.*'engine': 'fast'"):
         ex.run(cases, model, journal=journal, resume=True, **dict(kw, engine="reference"))
+    lines = journal.read_text().splitlines(keepends=True)         # a journal of an older dgmp
+    first = json.loads(lines[0])
+    del first["settings"]["engine"]
+    older = tmp_path / "old.csv.journal"
+    older.write_text(json.dumps(first) + "\n" + "".join(lines[1:]))
+    with pytest.raises(ValueError, match="other settings.*'engine': 'not recorded'"):
+        ex.run(cases, model, journal=older, resume=True, **kw)
     moved = [("a", pf.jar_scene((0.3, -0.02))), cases[1]]
     with pytest.raises(ValueError, match=r"cases \['a'\] differ"):
         ex.run(moved, model, journal=journal, resume=True, **kw)
@@ -489,7 +501,7 @@ def test_plan_one_case_of_a_set_seeded_as_the_experiment_seeds_it(tiny_run, tmp_
     """`dgmp plan --cases FILE --case ID` plans that case with the seed experiment.case_seed
     gives it: the same trajectory as planning.plan with that seed, and a different one from
     the bare --seed."""
-    from dgmp import model as model_mod
+    from dgmp.learning import model as model_mod
     from dgmp import planning
 
     out = tmp_path / "plan.csv"
@@ -527,7 +539,7 @@ def test_evaluate_and_render_take_a_case_of_a_set_like_the_scene_file(tiny_run, 
     same verdict as with that case written as a scene file; an unknown case exits 2."""
     import json
 
-    from dgmp import scene as scene_mod
+    from dgmp.world import scene as scene_mod
 
     plan = tmp_path / "plan.csv"
     assert cli.main(["plan", "--model", str(tiny_run["model"]), "--cases", str(tiny_run["cases"]),
@@ -575,7 +587,7 @@ def test_plan_summary_says_when_a_plan_collides(tiny_run, tmp_path, capsys):
 def test_progress_callback_reports_the_history_and_changes_nothing(tiny_run):
     """MCRRMOptions.progress sees every shortest-path search (its finite reports are the plan's
     history) and the plan is the same as without it."""
-    from dgmp import model as model_mod
+    from dgmp.learning import model as model_mod
     from dgmp import planning
 
     m = model_mod.TaskModel.load(tiny_run["model"])
@@ -619,7 +631,7 @@ def test_plan_and_experiment_run_with_the_reference_engine(tmp_path, capsys):
     nominal scene, rrt around the jar with 300 samples: the same CSV to 1e-8 rad) and refuses
     the mean through the jar as the fast one does; `dgmp experiment --engine reference` gives
     the fast engine's rows (costs to 1e-9); both --help texts say what the flag does."""
-    from dgmp.scene import write_scene
+    from dgmp.world.scene import write_scene
 
     model = planning.hand_model().save(tmp_path / "model.npz")
     nominal = write_scene(tasks.nominal_scene("sugar"), tmp_path / "nominal.json")
@@ -661,7 +673,7 @@ def test_plan_and_experiment_run_with_the_reference_engine(tmp_path, capsys):
 
 
 def test_judge_choices_of_the_cli_are_the_evaluators():
-    """The --judge values `dgmp evaluate` and `dgmp experiment` offer are dgmp.evaluate.JUDGES."""
-    from dgmp import evaluate
+    """The --judge values `dgmp evaluate` and `dgmp experiment` offer are dgmp.judging.evaluate.JUDGES."""
+    from dgmp.judging import evaluate
 
     assert cli.JUDGE_CHOICES == evaluate.JUDGES

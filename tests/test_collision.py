@@ -1,4 +1,4 @@
-"""Tests of dgmp.collision: conservative agreement with PyBullet, exact distances, edges."""
+"""Tests of dgmp.world.collision: conservative agreement with PyBullet, exact distances, edges."""
 
 import dataclasses
 
@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from dgmp import fastcollide, robot, tasks
-from dgmp.collision import Checker, DistanceGrid, Primitive, _sd_polygon, _sd_polygon_numpy
-from dgmp.scene import BOWL, Obstacle, Pose
-from dgmp.sim import World
+from dgmp.fast import collide as fastcollide
+from dgmp.world import collision, robot, tasks
+from dgmp.world.collision import Checker, DistanceGrid, Primitive, _sd_polygon, _sd_polygon_numpy
+from dgmp.world.scene import BOWL, Obstacle, Pose
+from dgmp.world.sim import World
 
 N_RANDOM = 20_000
 
@@ -259,13 +260,13 @@ def test_revolved_signed_distance_matches_the_vectorised_reference():
 
 
 def test_compiled_link_frames_equal_the_numpy_frames():
-    """dgmp.fastcollide.link_frames gives Checker._poses's link frames bitwise, for both tools'
+    """dgmp.fast.collide.link_frames gives Checker._poses's link frames bitwise, for both tools'
     mounts, in the slots the compiled loop reads."""
     rng = np.random.default_rng(16)
     Q = rng.uniform(robot.LOWER, robot.UPPER, size=(500, 6))
     for sc, tool in SCENES.values():
         checker = Checker(sc, tool)
-        got = fastcollide.link_frames(np.cos(Q), np.sin(Q), *fastcollide.frame_tables(checker.tool.mount))
+        got = fastcollide.link_frames(np.cos(Q), np.sin(Q), *collision.frame_tables(checker.tool.mount))
         seen = np.zeros(12, dtype=bool)
         for (link, frame), (C, p) in checker._poses(Q).items():
             slot = 3 * fastcollide.LINKS.index(link) + fastcollide.FRAMES.index(frame)
@@ -277,7 +278,7 @@ def test_compiled_link_frames_equal_the_numpy_frames():
 
 
 def test_compiled_bounds_equal_the_numpy_steps(tmp_path):
-    """dgmp.fastcollide's loop gives Checker._bounds_numpy's bounds (clearance) and collisions
+    """dgmp.fast.collide's loop gives Checker._bounds_numpy's bounds (clearance) and collisions
     in scenes with every primitive kind: vessels, cylinder, box, sphere, mesh hull, towel rule."""
     path = tmp_path / "wedge.obj"
     trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
@@ -305,7 +306,7 @@ def test_hip_table_is_the_smallest_distance_of_the_torso_spheres(tmp_path):
     min over spheres and primitives of sd - radius computed with NumPy in scenes with vessels,
     obstacles, a padded mesh and for a tool that is not one of robot.TOOLS: bitwise, except
     for the mesh hull's plane distances (BLAS products in NumPy), to rounding."""
-    from dgmp.collision import _min_sd
+    from dgmp.world.collision import _min_sd
     path = tmp_path / "wedge.obj"
     trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
     sugar = tasks.nominal_scene("sugar")

@@ -1,5 +1,5 @@
-"""Tests of dgmp.demos: the demonstration files, the synthetic demonstrator and its committed data
-(issue 4), and the sugar-grain simulation of dgmp.sim that judges spills."""
+"""Tests of dgmp.learning.demos: the demonstration files, the synthetic demonstrator and its committed data
+(issue 4), and the sugar-grain simulation of dgmp.world.sim that judges spills."""
 
 import json
 import shutil
@@ -9,8 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgmp import cli, demos, robot, sim, tasks
-from dgmp.scene import Pose
+from dgmp.judging.sugar import simulate_sugar
+from dgmp.learning import demos
+from dgmp.study import cli
+from dgmp.world import robot, sim, tasks
+from dgmp.world.scene import Pose
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "data" / "demos"
@@ -104,7 +107,7 @@ def _rest_row(t, **changes):
                               "rows": [[0.0, *robot.REST_Q[:5]], [0.1, *robot.REST_Q[:5]]]},
      r"a\.csv: missing joint column\(s\) \['RWristYaw'\]"),
     ("non-increasing time", {"rows": [_rest_row(0.0), _rest_row(0.1), _rest_row(0.1)]},
-     r"a\.csv: row 4: time 0\.1 does not increase"),
+     r"a\.csv: row 4, column 't': 0\.1 does not increase"),
     ("NaN", {"rows": [_rest_row(0.0), _rest_row(0.1, RElbowRoll="nan")]},
      r"a\.csv: row 3, column 'RElbowRoll': nan is not a finite number"),
     ("inf", {"rows": [_rest_row(0.0), _rest_row(0.1, HipPitch="inf")]},
@@ -396,7 +399,7 @@ def test_bowl_placements_are_uniform_in_the_disc():
 def test_a_demonstration_delivers_the_sugar(sugar):
     """Judged with the fast grain judge, a demonstration puts >= 80% of the grains in the cup, spills none."""
     d = sugar[0]
-    r = sim.simulate_sugar(_scene_of(d), d.t, d.q, d.phases["scoop"][1], judge="fast")
+    r = simulate_sugar(_scene_of(d), d.t, d.q, d.phases["scoop"][1], judge="fast")
     assert r.n_grains == len(sim.spoon_fill()) == r.in_cup + r.in_spoon + r.in_bowl + r.spilled
     assert r.cup_fraction >= 0.8 and r.spilled == 0
 
@@ -410,7 +413,7 @@ def test_grains_stay_in_a_level_spoon_and_spill_from_a_tipped_one(sugar):
     a, b = d.phases["carry"]
     bump = np.sin(np.pi * np.clip((d.t - (a + 0.3 * (b - a))) / (0.4 * (b - a)), 0.0, 1.0)) ** 2
     with sim.World(_scene_of(d)) as world:
-        hold = sim.simulate_sugar(world, t, np.repeat(d.q[k][None], 100, axis=0), 0.0, settle=0.5)
+        hold = simulate_sugar(world, t, np.repeat(d.q[k][None], 100, axis=0), 0.0, settle=0.5)
         assert hold.in_spoon == hold.n_grains == len(sim.spoon_fill())
         # The wrist (about the forearm axis) rolls the spoon bowl in the middle of the carry.
         out = {}
@@ -418,7 +421,7 @@ def test_grains_stay_in_a_level_spoon_and_spill_from_a_tipped_one(sugar):
             q = d.q.copy()
             q[:, 5] = np.clip(q[:, 5] + np.radians(amp) * bump, robot.LOWER[5], robot.UPPER[5])
             out[amp] = (np.degrees(demos.bowl_normal_tilt(q[m]).max()),
-                        sim.simulate_sugar(world, d.t, q, d.phases["scoop"][1]))
+                        simulate_sugar(world, d.t, q, d.phases["scoop"][1]))
     tilt, r = out[5.0]
     assert tilt < 10 and r.spilled == 0 and r.cup_fraction >= 0.8
     tilt, r = out[75.0]

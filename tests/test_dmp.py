@@ -1,4 +1,4 @@
-"""Tests of dgmp.dmp: DMPs with obstacle avoidance (Pastor et al. 2009) on the sugar task."""
+"""Tests of dgmp.planning.dmp: DMPs with obstacle avoidance (Pastor et al. 2009) on the sugar task."""
 
 from dataclasses import replace
 from pathlib import Path
@@ -6,10 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgmp import demos as demos_mod
-from dgmp import dmp, experiment, features, mcrrm, planning, robot, tasks
-from dgmp import model as model_mod
-from dgmp.scene import Obstacle, Pose
+from dgmp import planning
+from dgmp.learning import demos as demos_mod
+from dgmp.learning import features
+from dgmp.learning import model as model_mod
+from dgmp.planning import dmp
+from dgmp.problem import trajectory_cost
+from dgmp.study import experiment
+from dgmp.world import robot, tasks
+from dgmp.world.scene import Obstacle, Pose
 
 DEMOS = Path(__file__).resolve().parents[1] / "data" / "demos" / "sugar"
 
@@ -210,7 +215,7 @@ def test_plan_is_on_the_time_axis_and_within_limits(learned):
     np.testing.assert_array_equal(plan.t, np.arange(m.T))
     assert np.all(robot.within_limits(plan.q))
     np.testing.assert_array_equal(plan.q[0], problem.guide[0])
-    assert plan.cost == pytest.approx(mcrrm.trajectory_cost(problem, plan.q, plan.t), rel=1e-12)
+    assert plan.cost == pytest.approx(trajectory_cost(problem, plan.q, plan.t), rel=1e-12)
     assert res.ik_error.max() <= dmp.DMPOptions().ik_tol
     # the arm follows the primitive: the spoon's control point is where the DMP put it
     p, _ = dmp._control_pose(plan.q, m.tool, skill.control_point)

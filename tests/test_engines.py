@@ -10,9 +10,14 @@ import pytest
 from numba.core.dispatcher import Dispatcher
 
 import dgmp
-from dgmp import (cli, collision, demos, experiment, fastcollide, fastcost, fastguide, guide,
-                  mcrrm, model, planning, robot, tasks)
-from dgmp.collision import Checker
+from dgmp import planning
+from dgmp.fast import collide as fastcollide, cost as fastcost, guide as fastguide
+from dgmp.learning import demos, model
+from dgmp.planning import guide
+from dgmp.problem import PlanningProblem, edge_cost, edge_terms, trajectory_cost
+from dgmp.study import cli, experiment
+from dgmp.world import collision, robot, tasks
+from dgmp.world.collision import Checker
 
 SUGAR_DEMOS = Path(__file__).resolve().parent.parent / "data" / "demos" / "sugar"
 TABLE_HEIGHT = tasks.nominal_scene("sugar").table.height
@@ -104,14 +109,14 @@ def test_edge_costs_of_the_built_problems_agree(sugar, problems):
     m, _ = sugar
     fast, ref = problems["fast"], problems["reference"]
     X1, X2, t1, t2 = _random_edges(m.T, np.random.default_rng(1), 600, 120, 0.3)
-    a, b = mcrrm.edge_cost(fast, X1, X2, t1, t2), mcrrm.edge_cost(ref, X1, X2, t1, t2)
+    a, b = edge_cost(fast, X1, X2, t1, t2), edge_cost(ref, X1, X2, t1, t2)
     np.testing.assert_allclose(a, b, rtol=1e-12)
     X = np.vstack([X1, X2])
     src, dst = np.arange(600), np.arange(600, 1200)
     slots = np.concatenate([t1, t2])
     for p in (fast, ref):
         last = p.cost(X, slots)
-        got = mcrrm.edge_cost(p, X, X, t1, t2, src=src, dst=dst, last=last, last_slots=slots)
+        got = edge_cost(p, X, X, t1, t2, src=src, dst=dst, last=last, last_slots=slots)
         np.testing.assert_allclose(got, b, rtol=1e-12)
     fwd = t2 > t1
     np.testing.assert_allclose(fast.cost_bound.edge_sum(X1[fwd], X2[fwd], t1[fwd], t2[fwd]),
@@ -174,45 +179,45 @@ def test_reference_engine_calls_no_compiled_kernel(sugar, monkeypatch):
             "sphere_clearance", "_sd_polygon_flat"} <= set(patched)
     p = planning.build_problem(m, scene, engine="reference")
     X1, X2, t1, t2 = _random_edges(m.T, np.random.default_rng(2), 50, 30, 0.2)
-    assert np.all(mcrrm.edge_cost(p, X1, X2, t1, t2) > 0)
+    assert np.all(edge_cost(p, X1, X2, t1, t2) > 0)
     fwd = t2 > t1
     assert np.all(p.cost_bound.edge_sum(X1[fwd], X2[fwd], t1[fwd], t2[fwd]) > 0)
     p.in_collision(X1), p.edge_free(X1, X2), p.in_collision.checker.clearance(X1)
     plan = planning.plan_problem(p, "mean")
     assert plan.solved and plan.cost > 0
     guide.projected_gradient(p.cost.H, p.guide, np.arange(m.T))
-    with pytest.raises(AssertionError, match="compiled dgmp.fastcost"):
+    with pytest.raises(AssertionError, match="compiled dgmp.fast.cost"):
         m.cost(scene)(X1, t1)
     with pytest.raises(AssertionError, match="compiled"):
         Checker(scene)
 
 
 def test_a_reference_problem_is_planned_by_the_reference_mcrrm(monkeypatch):
-    """plan_problem runs dgmp.mcrrm_reference for "mcrrm" on a problem built with the reference
-    engine (and dgmp.mcrrm on a fast one); "mcrrm-repair" has no reference planner."""
-    from dgmp import mcrrm_reference
+    """plan_problem runs dgmp.planning.mcrrm for "mcrrm" on a problem built with the reference
+    engine (and dgmp.fast.mcrrm on a fast one); "mcrrm-repair" has no reference planner."""
+    from dgmp.planning import mcrrm as mcrrm_reference
 
     calls = []
-    real = mcrrm_reference.plan_mcrrm_reference
+    real = mcrrm_reference.plan_mcrrm
 
     def spy(problem, options, rng):
         calls.append(problem.engine)
         return real(problem, options, rng)
 
-    monkeypatch.setattr(mcrrm_reference, "plan_mcrrm_reference", spy)
+    monkeypatch.setattr(mcrrm_reference, "plan_mcrrm", spy)
     hand, scene = pf.hand_model(), pf.jar_scene()
     ref = planning.build_problem(hand, scene, engine="reference")
     assert ref.engine == "reference"
     plan = planning.plan_problem(ref, "mcrrm", samples=300, seed=0)
     assert calls == ["reference"] and plan.method == "mcrrm"
     if plan.solved:
-        assert plan.cost == pytest.approx(mcrrm.trajectory_cost(ref, plan.q, plan.t), rel=1e-9)
+        assert plan.cost == pytest.approx(trajectory_cost(ref, plan.q, plan.t), rel=1e-9)
     planning.plan_problem(planning.build_problem(hand, scene), "mcrrm", samples=300, seed=0)
     assert calls == ["reference"]                                    # the fast one: not called
     with pytest.raises(ValueError, match="mcrrm-repair"):
         planning.plan_problem(ref, "mcrrm-repair", samples=300, seed=0)
     with pytest.raises(ValueError, match="engine"):
-        mcrrm.PlanningProblem(ref.lower, ref.upper, ref.guide, ref.guide_cov, ref.cost,
+        PlanningProblem(ref.lower, ref.upper, ref.guide, ref.guide_cov, ref.cost,
                               ref.in_collision, ref.edge_free, engine="slow")
 
 
@@ -229,7 +234,7 @@ def test_a_user_term_adds_exactly_its_value_in_both_engines(sugar, problems):
     f = elbow_height(Q, t)
     assert f.min() == 0 and f.max() > 10
     X1, X2, t1, t2 = _random_edges(m.T, np.random.default_rng(4), 300, 60, 0.2)
-    P, tt, offsets = mcrrm._edge_terms(X1, X2, t1, t2)
+    P, tt, offsets = edge_terms(X1, X2, t1, t2)
     along = np.add.reduceat(elbow_height(P, tt), offsets)
     for engine in dgmp.ENGINES:
         H = m.cost(scene, engine=engine)
@@ -244,11 +249,11 @@ def test_a_user_term_adds_exactly_its_value_in_both_engines(sugar, problems):
         base = problems[engine]
         p = planning.build_problem(m, scene, base.in_collision.checker, engine=engine,
                                    terms={"elbow": elbow_height}, guide=base.guide)
-        w0, w = mcrrm.edge_cost(base, X1, X2, t1, t2), mcrrm.edge_cost(p, X1, X2, t1, t2)
+        w0, w = edge_cost(base, X1, X2, t1, t2), edge_cost(p, X1, X2, t1, t2)
         np.testing.assert_allclose(w - w0, along, rtol=0, atol=1e-12 * w0.max())
         X, slots = np.vstack([X1, X2]), np.concatenate([t1, t2])
         src, dst = np.arange(300), np.arange(300, 600)
-        got = mcrrm.edge_cost(p, X, X, t1, t2, src=src, dst=dst, last=p.cost(X, slots),
+        got = edge_cost(p, X, X, t1, t2, src=src, dst=dst, last=p.cost(X, slots),
                               last_slots=slots)
         np.testing.assert_allclose(got, w, rtol=1e-12)
 
@@ -335,3 +340,37 @@ def test_link_height_term_is_the_elbow_term_and_checks_its_arguments(sugar):
         model.LinkHeightTerm("elbow")
     with pytest.raises(ValueError, match="weight"):
         model.LinkHeightTerm("RElbow", 0.0, -1.0)
+
+
+def test_an_edit_of_h_s_definition_changes_what_dgmp_plan_engine_reference_plans(tmp_path,
+                                                                                 monkeypatch):
+    """The reference engine plans with CostMetric.terms itself: an edit there (here, a wrapper
+    that makes the elbow above the table dear) changes `dgmp plan --engine reference`'s plan,
+    and the fast engine, whose compiled kernels it does not touch, plans as before."""
+    from dgmp.world.scene import write_scene
+
+    m = pf.hand_model().save(tmp_path / "model.npz")
+    scene = write_scene(pf.jar_scene(), tmp_path / "jar.json")
+    top = pf.jar_scene().table.height
+
+    def plan(engine, name):
+        out = tmp_path / f"{name}.csv"
+        assert cli.main(["plan", "--model", str(m), "--scene", str(scene), "--out", str(out),
+                         "--samples", "400", "--seed", "0", "--engine", engine]) == 0
+        return planning.read_plan_csv(out)
+
+    before = plan("reference", "before")
+    fast_before = plan("fast", "fast-before")
+    terms = model.CostMetric.terms
+
+    def edited(self, Q, t):
+        out = terms(self, Q, t)
+        z = robot.fk(np.atleast_2d(Q)).frame("RElbow")[:, 2, 3]
+        out[:, 0] += 1e4 * np.maximum(z - top, 0.0) ** 2
+        return out
+
+    monkeypatch.setattr(model.CostMetric, "terms", edited)
+    after = plan("reference", "after")
+    fast_after = plan("fast", "fast-after")
+    assert before[1].shape != after[1].shape or not np.allclose(before[1], after[1])
+    assert np.array_equal(fast_before[1], fast_after[1])

@@ -1,4 +1,4 @@
-"""Tests of dgmp.evaluate: contacts and clearance in PyBullet, when the scoop ends, the grain
+"""Tests of dgmp.judging.evaluate: contacts and clearance in PyBullet, when the scoop ends, the grain
 simulation's verdict (injected spill), and the planner-independent feasibility criterion."""
 
 from pathlib import Path
@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import evaluate as ev
-from dgmp import planning, robot, sim, tasks
-from dgmp.collision import Checker
-from dgmp.mcrrm import Plan
-from dgmp.scene import BOWL, Obstacle, Pose
+from dgmp import planning
+from dgmp.judging import evaluate as ev
+from dgmp.problem import Plan
+from dgmp.world import robot, sim, tasks
+from dgmp.world.collision import Checker
+from dgmp.world.scene import BOWL, Obstacle, Pose
 
 T = 200
 DT = 0.05
@@ -171,8 +172,8 @@ def test_scoop_rule_on_hand_made_spoon_heights(monkeypatch):
 
 def test_the_demonstrations_scoop():
     """Every committed demonstration (the task done right) fills its spoon during its scoop phase."""
-    from dgmp import demos
-    from dgmp.scene import Scene
+    from dgmp.learning import demos
+    from dgmp.world.scene import Scene
 
     table = tasks.nominal_scene("sugar").table
     for d in demos.load_demonstrations(DEMOS):
@@ -206,7 +207,7 @@ def test_plan_slots_ride_along_the_timed_trajectory():
 def guide_run():
     """The learned model's guiding path in the nominal scene, timed as every plan is, and the
     moment of its carry at which the spoon tip is farthest from both the bowl and the cup."""
-    from dgmp import demos, model
+    from dgmp.learning import demos, model
 
     ds = demos.load_demonstrations(DEMOS)
     m = model.learn(ds)
@@ -214,7 +215,7 @@ def guide_run():
     plan = planning.plan_problem(planning.build_problem(m, scene), "mean")
     t, q = planning.timed_trajectory(plan, m.dt, tool=m.tool)
     slots = ev.plan_slots(plan, m.dt)
-    a, b = ev.phase_slots(m, ds)["carry"]
+    a, b = model.phase_spans(m, ds)["carry"]
     tip = robot.tool_points(q, "spoon")[:, 1, :2]
     far = np.min([np.linalg.norm(tip - scene.landmarks[v].position[:2], axis=1)
                   for v in ("bowl", "cup")], axis=0)
@@ -241,7 +242,7 @@ def test_an_injected_60_degree_tilt_mid_carry_spills(guide_run, judge):
     judges, grains counted where they land (the table or the bowl's outside, 8-10 cm away, or
     "other" while still falling); the run is cut a second after the tilt, so the reference judge
     simulates only the carry."""
-    from dgmp import sugar
+    from dgmp.judging import sugar
 
     scene, t, q, middle = guide_run
     tilted = sugar.tilted_carry(t, q, 60.0, middle - 0.3, middle + 0.3, ramp=0.1)

@@ -1,5 +1,5 @@
-"""Tests of the experiment machinery: test-case sets (dgmp.tasks), the runner and its results
-table (dgmp.experiment), and the `dgmp evaluate` / `dgmp experiment` commands."""
+"""Tests of the experiment machinery: test-case sets (dgmp.world.tasks), the runner and its results
+table (dgmp.study.experiment), and the `dgmp evaluate` / `dgmp experiment` commands."""
 
 import json
 import subprocess
@@ -11,10 +11,11 @@ import pandas as pd
 import pytest
 
 import planning_fixtures as pf
-from dgmp import evaluate as ev
-from dgmp import experiment as ex
-from dgmp import planning, robot, tasks
-from dgmp.scene import BOWL, CUP, Obstacle, Pose, to_json
+from dgmp import planning
+from dgmp.judging import evaluate as ev
+from dgmp.study import experiment as ex
+from dgmp.world import robot, tasks
+from dgmp.world.scene import BOWL, CUP, Obstacle, Pose, to_json
 
 REPO = Path(__file__).resolve().parent.parent
 CASES = REPO / "data" / "cases"
@@ -116,7 +117,7 @@ def test_heldout_case_set_regenerates_byte_for_byte(tmp_path):
 def test_generator_cannot_put_an_obstacle_near_the_rest_pose():
     """Anywhere on its placement disc's rim a preset obstacle grown by 0.13 m misses the rest
     pose (so no case is infeasible for that reason); a negative control at the hand collides."""
-    from dgmp.collision import Checker
+    from dgmp.world.collision import Checker
 
     base = tasks.nominal_scene("sugar")
     r = 0.0635 / 2
@@ -300,7 +301,7 @@ def test_worker_processes_run_one_blas_and_one_numba_thread():
 
 def test_cli_evaluate_prints_json_and_exits_by_verdict(tmp_path):
     """`dgmp evaluate`: a plan through the jar exits 1 with JSON saying so; a bad plan exits 2."""
-    from dgmp.scene import write_scene
+    from dgmp.world.scene import write_scene
 
     scene = write_scene(pf.jar_scene(), tmp_path / "scene.json")
     plan = planning.write_plan_csv(tmp_path / "plan.csv", 0.05 * np.arange(T), pf.carry_path(T))
@@ -332,8 +333,8 @@ def test_cli_experiment_runs_a_case_file_it_has_never_seen(model, tmp_path):
 def test_committed_blocking_spots_come_from_the_demonstrations():
     """SUGAR_BLOCKING_SPOTS is what blocking_spots() finds on the committed demonstrations
     (learned on the sensed landmarks, as when the case sets were drawn)."""
-    from dgmp import demos
-    from dgmp import model as model_mod
+    from dgmp.learning import demos
+    from dgmp.learning import model as model_mod
 
     ds = demos.load_demonstrations(DEMOS)
     sensed = model_mod.LearnOptions(landmarks=("chair", "bowl", "cup"))
@@ -344,21 +345,21 @@ def test_committed_blocking_spots_come_from_the_demonstrations():
 
 def test_saved_plan_round_trips(tmp_path):
     """save_plan writes the timed and aligned trajectories and a subsample of the samples."""
-    from dgmp.mcrrm import Plan
+    from dgmp.problem import Plan
 
     rng = np.random.default_rng(0)
     q = rng.uniform(-1, 1, (5, 6))
-    samples = rng.uniform(-1, 1, (ex.SAVED_SAMPLES + 10, 6))
+    samples = rng.uniform(-1, 1, (planning.SAVED_SAMPLES + 10, 6))
     plan = Plan(q=q, t=np.arange(5), cost=12.5, status="solved", history=[], samples=123,
                 seconds=1.5, method="test", nodes=q, edges=np.zeros((0, 2), int),
                 component=np.full(5, -1), sample_points=samples)
     t_exec = 0.02 * np.arange(9)
     q_exec = rng.uniform(-1, 1, (9, 6))
-    path = ex.save_plan(tmp_path / "c-mcrrm.npz", plan, t_exec, q_exec, 0.1)
-    got = ex.load_plan(path)
+    path = planning.save_plan(tmp_path / "c-mcrrm.npz", plan, t_exec, q_exec, 0.1)
+    got = planning.load_plan(path)
     assert np.array_equal(got["t"], t_exec) and np.array_equal(got["q"], q_exec)
     assert np.array_equal(got["path_q"], q) and np.array_equal(got["slots"], np.arange(5))
-    assert got["samples"].shape == (ex.SAVED_SAMPLES, 6)
+    assert got["samples"].shape == (planning.SAVED_SAMPLES, 6)
     assert np.array_equal(got["samples"][[0, -1]], samples[[0, -1]])
     assert (got["cost"], got["seconds"], got["n_samples"], got["fill_time"]) == (12.5, 1.5, 123, 0.1)
     assert [p.name for p in tmp_path.iterdir()] == ["c-mcrrm.npz"]      # no temporary left

@@ -1,10 +1,14 @@
-"""The compiled cost metric (dgmp.fastcost) against the block-by-block NumPy evaluation."""
+"""The compiled cost metric (dgmp.fast.cost) against the block-by-block NumPy evaluation."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dgmp import fastcost, mcrrm, model, planning, robot
+from dgmp import planning
+from dgmp.fast import cost as fastcost
+from dgmp.learning import model
+from dgmp.problem import PlanningProblem, edge_cost, edge_terms
+from dgmp.world import robot
 from learning_demos import Pose, sugar_demos
 
 
@@ -32,7 +36,7 @@ def test_compiled_cost_equals_the_sum_of_the_block_terms(sugar_metric):
 
 def edge_reference(H, X1, X2, t1, t2, add):
     """The edge sums the generic planner path computes: H at every interpolated term."""
-    P, tt, offsets = mcrrm._edge_terms(X1, X2, t1, t2)
+    P, tt, offsets = edge_terms(X1, X2, t1, t2)
     return np.add.reduceat(H(P, tt) + add, offsets)
 
 
@@ -68,20 +72,20 @@ def test_planner_edge_costs_are_the_same_with_and_without_the_compiled_sums(suga
     cov = np.broadcast_to(0.01 * np.eye(6), (T, 6, 6))
     free = lambda Q: np.zeros(len(Q), bool)                              # noqa: E731
     edge = lambda A, B: np.ones(len(A), bool)                            # noqa: E731
-    fast = mcrrm.PlanningProblem(robot.LOWER, robot.UPPER, guide, cov, floored, free, edge)
-    slow = mcrrm.PlanningProblem(robot.LOWER, robot.UPPER, guide, cov,
+    fast = PlanningProblem(robot.LOWER, robot.UPPER, guide, cov, floored, free, edge)
+    slow = PlanningProblem(robot.LOWER, robot.UPPER, guide, cov,
                                  lambda Q, t: floored(Q, t), free, edge)
-    np.testing.assert_allclose(mcrrm.edge_cost(fast, X1, X2, t1, t2),
-                               mcrrm.edge_cost(slow, X1, X2, t1, t2), rtol=1e-12)
+    np.testing.assert_allclose(edge_cost(fast, X1, X2, t1, t2),
+                               edge_cost(slow, X1, X2, t1, t2), rtol=1e-12)
     # edges between the rows of one node array: read in place, or gathered without edge_sums
     X = np.vstack([X1, X2])
     rng = np.random.default_rng(5)
     src, dst = rng.integers(0, len(X), 300), rng.integers(0, len(X), 300)
     s1 = rng.integers(0, T - 60, 300)
     s2 = s1 + rng.integers(0, 60, 300)
-    at = mcrrm.edge_cost(fast, X, X, s1, s2, src, dst)
-    assert np.array_equal(at, mcrrm.edge_cost(fast, X[src], X[dst], s1, s2))   # bitwise
-    np.testing.assert_allclose(mcrrm.edge_cost(slow, X, X, s1, s2, src, dst), at, rtol=1e-12)
+    at = edge_cost(fast, X, X, s1, s2, src, dst)
+    assert np.array_equal(at, edge_cost(fast, X[src], X[dst], s1, s2))   # bitwise
+    np.testing.assert_allclose(edge_cost(slow, X, X, s1, s2, src, dst), at, rtol=1e-12)
 
 
 def test_indexed_edge_sums_equal_the_sums_of_the_gathered_rows(sugar_metric):
@@ -142,7 +146,7 @@ def test_edge_sums_reject_slots_outside_the_model_and_mismatched_shapes(sugar_me
 def test_landmark_quadratic_equals_the_sum_of_the_landmark_forms(sugar_metric):
     """c + 2 gᵀΔ + ΔᵀAΔ, Δ = [K(θ) - K̂, K_torso(θ) - x̂_torso], equals the landmark terms of
     CostMetric.terms (scene landmarks and the torso) at random configurations."""
-    from dgmp import fastcost
+    from dgmp.fast import cost as fastcost
     H = sugar_metric
     assert "torso" in H.model.landmarks and len(H.scene_landmarks) == len(H.model.landmarks) - 1
     hand, joint, plane, origin, torso_step, mean_j, W_j, A, K_hat, g, c = H._kernel_args()
@@ -177,9 +181,9 @@ def test_edge_sums_do_not_depend_on_the_thread_count(sugar_metric):
 
 
 def test_gauss_newton_equals_the_sum_over_the_linearised_blocks(sugar_metric):
-    """dgmp.fastcost.gauss_newton (one quadratic for all landmarks, Jacobian carried along the
+    """dgmp.fast.cost.gauss_newton (one quadratic for all landmarks, Jacobian carried along the
     chain) gives Σ JᵀWJ, Σ JᵀWr and H of CostMetric.linearize's blocks over the joint range."""
-    from dgmp import guide
+    from dgmp.planning import guide
     H = sugar_metric
     rng = np.random.default_rng(4)
     Q = rng.uniform(robot.LOWER, robot.UPPER, (2000, 6))
@@ -197,7 +201,7 @@ def test_compiled_cost_and_gauss_newton_hold_for_any_landmark_set(landmarks):
     """Scene landmarks only, the torso only, the torso after a scene landmark: h_sum and
     gauss_newton equal CostMetric.terms and the linearised blocks (the torso term's Δ and
     Jacobian are read off the chain walk at the torso frame)."""
-    from dgmp import guide
+    from dgmp.planning import guide
     m = model.learn(sugar_demos(np.random.default_rng(0)), model.LearnOptions(landmarks=landmarks))
     assert m.landmarks == landmarks
     rng = np.random.default_rng(3)

@@ -1,10 +1,11 @@
-"""Tests for dgmp.features: landmark frames, local coordinates, feature blocks (Sec. 3.1.1)."""
+"""Tests for dgmp.learning.features: landmark frames, local coordinates, feature blocks (Sec. 3.1.1)."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dgmp import features, robot
+from dgmp.learning import features
+from dgmp.world import robot
 from learning_demos import Pose, base_joint_motion, pose
 
 RNG_SEED = 11

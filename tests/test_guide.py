@@ -1,4 +1,4 @@
-"""Tests for dgmp.guide: the guiding path, argmin of H(θ, t) under the joint limits (Sec. 3.2.2)."""
+"""Tests for dgmp.planning.guide: the guiding path, argmin of H(θ, t) under the joint limits (Sec. 3.2.2)."""
 
 import dataclasses
 import time
@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from dgmp import features, guide, model, robot
+from dgmp.learning import features, model
+from dgmp.planning import guide
+from dgmp.world import robot
 from learning_demos import joint_demos, sugar_demos
 
 BOUNDS = list(zip(robot.LOWER, robot.UPPER))
@@ -155,10 +157,10 @@ def test_other_start_reaches_the_same_path(sugar_case):
 
 @pytest.mark.parametrize("max_iter", [100, 3])
 def test_compiled_iterations_equal_the_numpy_batch(sugar_case, limit_case, max_iter):
-    """dgmp.fastguide.lm_iterations (one compiled loop per slot) ends where the batched NumPy
+    """dgmp.fast.guide.lm_iterations (one compiled loop per slot) ends where the batched NumPy
     iteration does: same stalled slots (none converge in 3 iterations), iterates within 1e-7 rad
     and costs within 1e-10 relative, also with slots held on a joint limit."""
-    from dgmp import fastguide
+    from dgmp.fast import guide as fastguide
     for H in (sugar_case[1], limit_case[0]):
         x0 = np.clip(H.model.joint_mean, robot.LOWER, robot.UPPER)
         x_ref, c_ref, s_ref = guide.lm_iterations_numpy(H, x0, max_iter)

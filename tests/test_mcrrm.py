@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from matplotlib.path import Path
 
-from dgmp.baselines import plan_mean
-from dgmp import mcrrm
-from dgmp.mcrrm import (MCRRMOptions, NeighbourIndex, PlanningProblem, component_nearest,
-                        edge_cost, expand_path, guide_components, plan_mcrrm,
-                        sample_guide_mixture, time_index, trajectory_cost)
-from dgmp.planar import (DEFAULT_OBSTACLE, WALL, grid_optimum, planar_problem,
-                         points_in_polygons, segments_free)
+from dgmp.fast import mcrrm
+from dgmp.fast.mcrrm import NeighbourIndex, component_nearest, plan_mcrrm
+from dgmp.planning.baselines import plan_mean
+from dgmp.problem import (MCRRMOptions, PlanningProblem, edge_cost, expand_path, guide_components,
+                          sample_guide_mixture, time_index, trajectory_cost)
+from dgmp.world.planar import (DEFAULT_OBSTACLE, WALL, grid_optimum, planar_problem,
+                               points_in_polygons, segments_free)
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +190,7 @@ def test_kd_tree_boxes_bound_their_points_through_splits_of_duplicates():
     ``leaf`` points, every node's box is the bounding box of the points below it, also when
     hundreds of copies of one point and points equal along one axis force splits by position;
     queries then equal brute force."""
-    from dgmp.fastknn import KDTree
+    from dgmp.fast.knn import KDTree
     rng = np.random.default_rng(11)
     X = np.vstack([rng.normal(size=(700, 4)), np.tile([0.5, -1.0, 2.0, 0.0], (300, 1)),
                    np.column_stack([np.zeros(200), rng.normal(size=(200, 3))])])
@@ -331,7 +331,7 @@ def test_component_nearest_equals_each_components_own_query():
 def test_first_members_takes_the_first_label_of_each_set_in_row_order():
     """fastknn.first_members: per row and set the first member in the row's order, -1 where
     the row (cut short by -1) holds none."""
-    from dgmp import fastknn
+    from dgmp.fast import knn as fastknn
     member = np.array([[1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 0, 0]], dtype=bool)
     lab = np.array([[3, 2, 0, 1], [1, 0, -1, -1], [-1, -1, -1, -1]])
     assert np.array_equal(fastknn.first_members(lab, member),
@@ -499,7 +499,7 @@ def test_figure4_has_four_panels(problem, plan_5k):
     """figure4 draws panels (a)-(d) from a plan's snapshots and refuses a plan without them."""
     from matplotlib.figure import Figure
 
-    from dgmp.plots import figure4
+    from dgmp.study.plots import figure4
     fig = figure4(problem, plan_5k, [DEFAULT_OBSTACLE])
     assert isinstance(fig, Figure) and len(fig.axes) == 4
     assert [ax.get_title()[:3] for ax in fig.axes] == ["(a)", "(b)", "(c)", "(d)"]
@@ -531,7 +531,7 @@ def ball_problem(D=6, T=80, radius=0.08):
 
 def test_six_dimensional_problem_is_solved_where_prm_fails():
     """In 6-D MC-RRM avoids a ball on the guide within 2000 samples; uniform PRM finds nothing."""
-    from dgmp.baselines import PRMOptions, plan_prm
+    from dgmp.planning.baselines import PRMOptions, plan_prm
     p = ball_problem()
     assert len(set(guide_components(p)) - {-1}) == 2
     plan = plan_mcrrm(p, MCRRMOptions(max_samples=2000), rng=0)
@@ -545,7 +545,7 @@ def test_six_dimensional_problem_is_solved_where_prm_fails():
 
 def test_dijkstra_schedule_hits_the_decades():
     """Dijkstra runs every 100 samples to 1000, then ten times per decade through 1k, 10k, 100k."""
-    from dgmp.mcrrm import dijkstra_schedule
+    from dgmp.problem import dijkstra_schedule
     s = dijkstra_schedule(100, 100_000)
     assert list(s[:11]) == list(range(0, 1001, 100))
     assert {1000, 10_000, 100_000} <= set(s.tolist()) and len(s) == 31
@@ -575,7 +575,7 @@ def test_lazy_and_eager_validation_give_the_same_costs(problem, seed):
 
 def test_lazy_validation_deletes_an_edge_through_the_obstacle():
     """A pending edge across the obstacle on the first shortest path is checked and deleted."""
-    from dgmp.mcrrm import BLOCKED, FREE, Roadmap
+    from dgmp.fast.mcrrm import BLOCKED, FREE, Roadmap
     p = planar_problem(obstacles=[np.array([[0.45, 0.3], [0.55, 0.3], [0.55, 0.7],
                                             [0.45, 0.7]])], T=20, height=0.0)
     rm = Roadmap(p, d_max=1.0, radius=1.0, k_factor=None, lazy=True)
@@ -595,11 +595,11 @@ def test_lazy_validation_deletes_an_edge_through_the_obstacle():
 
 
 def test_kept_shortest_paths_equal_dijkstra_as_edges_are_added_and_blocked():
-    """dgmp.fastpath's repaired distances equal a fresh Dijkstra (scipy) over the usable edges
+    """dgmp.fast.path's repaired distances equal a fresh Dijkstra (scipy) over the usable edges
     after every batch of new edges and every batch of blocked ones (subtrees near the start
     included), and each node's tree edge is usable and gives its distance exactly."""
     from scipy.sparse.csgraph import dijkstra
-    from dgmp import fastpath
+    from dgmp.fast import path as fastpath
     rng = np.random.default_rng(8)
     n = 400
     src, dst = np.zeros(0, np.int32), np.zeros(0, np.int32)
@@ -645,7 +645,7 @@ def test_adjacency_rows_hold_each_nodes_edges_by_decreasing_id_as_edges_and_node
     """fastpath.Adjacency after extensions in place and into grown arrays, with new nodes:
     row u lists exactly the edges keyed u, newest first, with their other end and cost (inf
     for the blocked ones, at extension or marked later)."""
-    from dgmp import fastpath
+    from dgmp.fast import path as fastpath
     rng = np.random.default_rng(3)
     adj = fastpath.Adjacency()
     key, other = np.zeros(0, np.int32), np.zeros(0, np.int32)
@@ -692,7 +692,7 @@ def _min_graph(src, dst, w, n):
 def test_kept_shortest_paths_give_the_dijkstra_history(problem, lazy, monkeypatch):
     """The planner's anytime history is the same with the repaired distances as with a
     Dijkstra over the whole roadmap at every search (lazy and eager validation)."""
-    from dgmp.mcrrm import Roadmap
+    from dgmp.fast.mcrrm import Roadmap
     o = MCRRMOptions(max_samples=3000, lazy=lazy, converge_window=None)
     kept = plan_mcrrm(problem, o, rng=3)
     monkeypatch.setattr(Roadmap, "shortest_path", Roadmap.shortest_path_dijkstra)
@@ -726,7 +726,7 @@ class HalfCost:
 
 def loop_problem(T=120):
     """A guiding path that comes back near its start (most of a circle), a box on its way."""
-    from dgmp.planar import MahalanobisCost, PolygonCollision, PolygonEdges, guide_covariances
+    from dgmp.world.planar import MahalanobisCost, PolygonCollision, PolygonEdges, guide_covariances
 
     a = np.linspace(0.0, 1.95 * np.pi, T)
     guide = np.column_stack([0.5 + 0.3 * np.cos(a), 0.5 + 0.3 * np.sin(a)])
@@ -753,7 +753,7 @@ def test_pruning_by_a_cost_bound_keeps_every_anytime_cost(lazy):
 
 def test_partial_edge_terms_are_a_subset_ending_at_x2():
     """_edge_terms(max_terms=m) keeps m evenly spaced terms of each long edge, the last at x2."""
-    from dgmp.mcrrm import _edge_terms
+    from dgmp.problem import edge_terms as _edge_terms
 
     X1, X2 = np.zeros((2, 2)), np.ones((2, 2))
     t1, t2 = np.array([0, 5]), np.array([40, 8])
@@ -771,7 +771,7 @@ def test_lazy_validation_checks_the_other_pending_in_edges_of_a_node_cut_off_in_
     """When a blocked edge cuts a node off the shortest-path tree, the node's other pending
     in-edges are checked in the same round: the detours through the wall are deleted at once,
     in fewer searches than one blocked edge per round, with the reference's path and cost."""
-    from dgmp.mcrrm import BLOCKED, FREE, Roadmap
+    from dgmp.fast.mcrrm import BLOCKED, FREE, Roadmap
     wall = np.array([[0.45, 0.2], [0.55, 0.2], [0.55, 0.8], [0.45, 0.8]])
     p = planar_problem(obstacles=[wall], T=20, height=0.0)
     runs = {}
@@ -799,7 +799,7 @@ def test_lazy_validation_follows_blocked_tree_edges_across_duplicate_nodes_in_on
     the same sample): the nine edges between them cross the wall. The first search checks them
     all, following each newly blocked tree edge to its target's in-edges and its parent's
     out-edges, so the second search returns the free detour."""
-    from dgmp.mcrrm import BLOCKED, Roadmap
+    from dgmp.fast.mcrrm import BLOCKED, Roadmap
     wall = np.array([[0.45, 0.0], [0.55, 0.0], [0.55, 0.75], [0.45, 0.75]])
     p = planar_problem(obstacles=[wall], T=20, height=0.0)
     rm = Roadmap(p, d_max=1.0, radius=0.31, k_factor=None, lazy=True)

@@ -1,15 +1,19 @@
-"""Tests of the reference MC-RRM (dgmp.mcrrm_reference): a well-formed plan on the 2-D problem of
-Figure 4, and equivalence with the fast planner (dgmp.mcrrm) there and on the robot."""
+"""Tests of the reference MC-RRM (dgmp.planning.mcrrm): a well-formed plan on the 2-D problem of
+Figure 4, and equivalence with the fast planner (dgmp.fast.mcrrm) there and on the robot."""
 
 import numba
 import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import mcrrm, planning, tasks
-from dgmp.mcrrm import MCRRMOptions, plan_mcrrm, trajectory_cost
-from dgmp.mcrrm_reference import connection_rule, edge_costs, plan_mcrrm_reference
-from dgmp.planar import WALL, planar_problem
+from dgmp import planning
+from dgmp.fast import mcrrm
+from dgmp.fast.mcrrm import plan_mcrrm
+from dgmp.planning.mcrrm import connection_rule, edge_costs, plan_mcrrm as plan_mcrrm_reference
+from dgmp.problem import convergence_stop, default_d_max, edge_cost, guide_components
+from dgmp.problem import MCRRMOptions, trajectory_cost
+from dgmp.world import tasks
+from dgmp.world.planar import WALL, planar_problem
 
 SAMPLES = 2000
 PLANAR_SEEDS = range(5)
@@ -89,7 +93,7 @@ def test_every_edge_is_free_and_slots_never_decrease(problem, planar_plans):
     assert problem.edge_free(plan.q[:-1], plan.q[1:]).all()
     assert np.all(np.diff(plan.t) >= 0)
     assert np.array_equal(plan.nodes[plan.path_nodes[[0, -1]]], problem.guide[[0, -1]])
-    assert set(plan.component.tolist()) == set(mcrrm.guide_components(problem).tolist()) - {-1}
+    assert set(plan.component.tolist()) == set(guide_components(problem).tolist()) - {-1}
 
 
 def test_same_seed_same_plan_different_seed_different_samples(problem, planar_plans):
@@ -126,29 +130,29 @@ def test_wall_gives_no_solution():
 def test_convergence_window_stops_where_the_full_run_says(problem, planar_plans):
     """converge_window stops the reference where convergence_stop reads it off the full run."""
     full = planar_plans[0][0]
-    stop = mcrrm.convergence_stop(full.history, 200, 0.05)
+    stop = convergence_stop(full.history, 200, 0.05)
     assert stop is not None and stop[0] < SAMPLES
     stopped = plan_mcrrm_reference(problem, MCRRMOptions(max_samples=SAMPLES, converge_window=200,
                                                          converge_rtol=0.05), rng=0)
     assert stopped.samples == stop[0] and stopped.cost == stop[1]
 
 
-# --- the steps against dgmp.mcrrm -------------------------------------------------------------
+# --- the steps against dgmp.fast.mcrrm -------------------------------------------------------------
 
 def test_edge_costs_equal_the_fast_planners(problem):
-    """H_e summed here equals dgmp.mcrrm.edge_cost on random edges, forward and level."""
+    """H_e summed here equals dgmp.problem.edge_cost on random edges, forward and level."""
     rng = np.random.default_rng(4)
     X1, X2 = rng.uniform(0, 1, (300, 2)), rng.uniform(0, 1, (300, 2))
     t1 = rng.integers(0, problem.T, 300)
     t2 = np.minimum(t1 + rng.integers(0, 30, 300), problem.T - 1)
     assert np.any(t1 == t2) and np.any(t2 - t1 > 10)
     np.testing.assert_allclose(edge_costs(problem, X1, X2, t1, t2),
-                               mcrrm.edge_cost(problem, X1, X2, t1, t2), rtol=1e-12)
+                               edge_cost(problem, X1, X2, t1, t2), rtol=1e-12)
 
 
 def test_connection_rule_equals_the_fast_planners(problem):
-    """r_n and k_n equal those of dgmp.mcrrm.Roadmap, with and without the cap and radius."""
-    d_max = mcrrm.default_d_max(problem)
+    """r_n and k_n equal those of dgmp.fast.mcrrm.Roadmap, with and without the cap and radius."""
+    d_max = default_d_max(problem)
     for kw in ({}, {"k_factor": None}, {"radius": 0.05}, {"gamma_factor": 0.5, "k_factor": 2.0}):
         o = MCRRMOptions(**kw)
         rm = mcrrm.Roadmap(problem, d_max, o.radius, o.gamma_factor, o.k_factor)
@@ -181,7 +185,7 @@ def test_sequential_unshared_fast_planner_grows_the_reference_nodes(problem, pla
         assert len(ref_edges) < len(edges) < 1.05 * len(ref_edges)
 
 
-# --- statistical equivalence with dgmp.mcrrm ------------------------------------------------
+# --- statistical equivalence with dgmp.fast.mcrrm ------------------------------------------------
 
 def test_reference_and_fast_planner_agree_on_the_planar_problem(planar_plans):
     """Both planners solve the planar problem for seeds 0-4 at 2000 samples and their median
@@ -210,7 +214,7 @@ def test_reference_and_fast_planner_agree_on_the_robot(robot):
     and 2.5 (canister) times the fast planner's median at 2000.
     """
     p, ref, fast = robot
-    assert mcrrm.guide_components(p).max() == 1  # two components: the obstacle cuts the guide
+    assert guide_components(p).max() == 1  # two components: the obstacle cuts the guide
     assert all(r.solved for r in ref) and all(f.solved for f in fast)
     for r in ref:
         assert r.cost == pytest.approx(trajectory_cost(p, r.q, r.t), rel=1e-9)

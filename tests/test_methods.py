@@ -1,10 +1,12 @@
-"""The one registry of planning methods (dgmp.methods): every list of methods reads it."""
+"""The one registry of planning methods (dgmp.planning.methods): every list of methods reads it."""
 
 import dataclasses
 
 import pytest
 
-from dgmp import cli, experiment, methods, peers, planning, report
+from dgmp import planning
+from dgmp.planning import methods, peers
+from dgmp.study import cli, experiment, report
 
 
 def test_every_method_resolves_to_its_planner_and_options():
@@ -50,6 +52,29 @@ def test_unknown_names_and_kinds_are_refused():
     with pytest.raises(ValueError, match="kinds"):
         methods.names("sampling")
     with pytest.raises(ValueError, match="kind"):
-        methods.Method("x", "X", "magic", "dgmp.baselines:plan_mean")
+        methods.Method("x", "X", "magic", "dgmp.planning.baselines:plan_mean")
     with pytest.raises(ValueError, match="method"):
         planning.plan_problem(None, "dmp")          # plans from demonstrations, not a problem
+
+
+def test_each_engine_resolves_to_the_method_s_planner_for_it():
+    """MC-RRM on a reference problem is the paper's loop (dgmp.planning.mcrrm), on a fast one the
+    batched planner; mcrrm-repair plans on the fast engine only; the others on both, by their
+    one planner."""
+    from dgmp.fast import mcrrm as fast_mcrrm
+    from dgmp.planning import mcrrm as reference_mcrrm
+
+    mc = methods.get("mcrrm")
+    assert mc.resolve_planner_for("fast") is fast_mcrrm.plan_mcrrm
+    assert mc.resolve_planner_for("reference") is reference_mcrrm.plan_mcrrm
+    with pytest.raises(ValueError, match="only on engine"):
+        methods.get("mcrrm-repair").resolve_planner_for("reference")
+    for name in ("prm", "rrt", "rrt-connect", "mean"):
+        m = methods.get(name)
+        assert m.resolve_planner_for("reference") is m.resolve_planner_for("fast"), name
+    with pytest.raises(ValueError, match="engine"):
+        mc.resolve_planner_for("slow")
+    with pytest.raises(ValueError, match="engines"):
+        methods.Method("x", "X", "problem", "dgmp.planning.baselines:plan_mean", engines=("gpu",))
+    assert methods.get("mcrrm").plans_on("reference")
+    assert not methods.get("mcrrm-repair").plans_on("reference")

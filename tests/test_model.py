@@ -1,4 +1,4 @@
-"""Tests for dgmp.model: learned statistics, regularisation, the cost metric H, save/load (Sec. 3.1.2)."""
+"""Tests for dgmp.learning.model: learned statistics, regularisation, the cost metric H, save/load (Sec. 3.1.2)."""
 
 import re
 import types
@@ -8,7 +8,8 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from dgmp import features, model, robot
+from dgmp.learning import features, model
+from dgmp.world import robot
 from learning_demos import HIGH_DIRECTION, Pose, joint_demos, pose, sugar_demos
 
 # ---------------------------------------------------------------------------
@@ -48,7 +49,7 @@ def min_cost_holding(H, t, target, q0, rho=1e10):
     """min H(θ, t) over θ within the limits with the tool points held at ``target`` (penalty rho / m²).
 
     The cheapest way, by the model, to hold the spoon at ``target``; solved independently of
-    dgmp.guide with scipy's bounded trust-region least squares.
+    dgmp.planning.guide with scipy's bounded trust-region least squares.
     """
     chol = [np.linalg.cholesky(W[t]) for W in H.model.weight]
 
@@ -418,7 +419,7 @@ def test_learn_rejects_bad_demonstrations(joint_set):
 
 def test_phase_slots_maps_recorded_phases_onto_the_aligned_axis():
     """A slot is in a phase when every demonstration's sample read there is in its span (known answer)."""
-    from dgmp.demos import Demonstration
+    from dgmp.learning.demos import Demonstration
     q = lambda n: np.zeros((n, 6))                                  # noqa: E731
     a = Demonstration(t=np.arange(10.0), q=q(10), phases={"carry": (3.0, 6.0)}, name="a")
     b = Demonstration(t=0.5 * np.arange(20.0), q=q(20), phases={"carry": (3.9, 7.0)}, name="b")
@@ -448,15 +449,14 @@ def test_committed_sugar_model_makes_tilt_far_dearer_than_height_mid_carry():
     """
     from pathlib import Path
 
-    from dgmp import demos as demos_mod
-    from dgmp import evaluate
+    from dgmp.learning import demos as demos_mod
 
     folder = Path(__file__).resolve().parent.parent / "data" / "demos" / "sugar"
     ds = demos_mod.load_demonstrations(folder)
     m = model.learn(ds)
-    a, b = evaluate.phase_slots(m, ds)["carry"]
+    a, b = model.phase_spans(m, ds)["carry"]
     H = m.cost(ds[0].landmarks)
-    from dgmp.guide import guiding_path
+    from dgmp.planning.guide import guiding_path
 
     path = guiding_path(H)                                         # argmin H per slot
     ratios = []

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from dgmp import book
+from dgmp.study import book
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))

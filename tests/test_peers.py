@@ -1,9 +1,12 @@
-"""Tests of dgmp.peers: OMPL's planners on the same PlanningProblem and learned cost."""
+"""Tests of dgmp.planning.peers: OMPL's planners on the same PlanningProblem and learned cost."""
 
 import numpy as np
 import pytest
 
-from dgmp import mcrrm, peers, planar, planning
+from dgmp import planning
+from dgmp.planning import peers
+from dgmp.problem import edge_cost, expand_path, time_index, trajectory_cost
+from dgmp.world import planar
 
 ompl = pytest.importorskip("ompl")
 
@@ -38,15 +41,15 @@ def test_plan_is_free_path_from_start_to_goal(problem, plans, name):
 
 @pytest.mark.parametrize("name", list(peers.PLANNERS))
 def test_cost_is_trajectory_cost_on_aligned_axis(problem, plans, name):
-    """The plan's cost is mcrrm.trajectory_cost of its executed trajectory, and equals OMPL's
+    """The plan's cost is trajectory_cost of its executed trajectory, and equals OMPL's
     cost of the returned path under the wrapper's objective; the history ends at it."""
     plan = plans[name]
     tn = plan.node_times
     assert tn[0] == 0 and tn[-1] == problem.T - 1 and np.all(np.diff(tn) >= 0)
-    q, t = mcrrm.expand_path(plan.nodes, tn)
+    q, t = expand_path(plan.nodes, tn)
     np.testing.assert_array_equal(plan.q, q)
     np.testing.assert_array_equal(plan.t, t)
-    assert plan.cost == pytest.approx(mcrrm.trajectory_cost(problem, q, t), rel=1e-12)
+    assert plan.cost == pytest.approx(trajectory_cost(problem, q, t), rel=1e-12)
     # the OMPL objective is MC-RRM's edge cost: its path cost is the same number
     from ompl import base as ob, util as ou
 
@@ -67,15 +70,15 @@ def test_cost_is_trajectory_cost_on_aligned_axis(problem, plans, name):
 
 
 def test_objective_is_directed_edge_cost(problem):
-    """motionCost is mcrrm.edge_cost forward in time and infinite backward."""
+    """motionCost is edge_cost forward in time and infinite backward."""
     from ompl import base as ob, util as ou
 
     space, si, keep = peers._space(ob, ou, problem)
     obj = peers.AlignedCost(si, problem)
     a, b = problem.guide[20] + [0.0, 0.03], problem.guide[35] - [0.01, 0.02]
-    ta, tb = mcrrm.time_index(problem, np.array([a, b]))
+    ta, tb = time_index(problem, np.array([a, b]))
     assert ta < tb
-    want = mcrrm.edge_cost(problem, a[None], b[None], ta[None], tb[None])[0]
+    want = edge_cost(problem, a[None], b[None], ta[None], tb[None])[0]
     sa, sb = peers._state(space, a), peers._state(space, b)
     assert obj.motionCost(sa, sb).value() == pytest.approx(want, rel=1e-12)
     assert not np.isfinite(obj.motionCost(sb, sa).value())

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import planning, robot, tasks
-from dgmp.collision import Checker
-from dgmp.mcrrm import (Plan, convergence_stop, guide_components, has_converged,
-                         trajectory_cost)
-from dgmp.scene import Obstacle, Pose
-from dgmp.sim import World
+from dgmp import planning
+from dgmp.problem import Plan, convergence_stop, guide_components, has_converged, trajectory_cost
+from dgmp.world import robot, tasks
+from dgmp.world.collision import Checker
+from dgmp.world.scene import Obstacle, Pose
+from dgmp.world.sim import World
 
 T = 200
 
@@ -315,7 +315,7 @@ def test_stopping_rule_stops_where_the_full_run_says(jar_problem, full_2k):
 
 def test_plan_problem_applies_the_default_rule(jar_problem, full_2k, monkeypatch):
     """plan_problem uses CONVERGE_WINDOW/RTOL for MC-RRM unless told otherwise (None: whole budget)."""
-    monkeypatch.setattr(planning, "CONVERGE_WINDOW", 400)
+    monkeypatch.setattr(planning.pipeline, "CONVERGE_WINDOW", 400)   # read by plan_problem
     default = planning.plan_problem(jar_problem, "mcrrm", samples=2000, seed=1)
     stop = convergence_stop(full_2k.history, 400, planning.CONVERGE_RTOL)
     assert (default.samples, default.cost) == stop[:2] and default.samples < 2000
@@ -357,11 +357,11 @@ def test_anytime_benchmark_figures(model):
 
 
 def test_bench_plan_json(capsys, tmp_path, monkeypatch):
-    """python -m dgmp.bench plan --samples N --json prints one JSON object with the issue's keys
+    """python -m dgmp.study.bench plan --samples N --json prints one JSON object with the issue's keys
     (here without demonstrations: the stand-in model, labelled so)."""
     import json
 
-    from dgmp import bench
+    from dgmp.study import bench
 
     monkeypatch.setattr(bench, "SUGAR_DEMOS", tmp_path)  # empty: no demonstrations
     assert bench.main(["plan", "--samples", "200", "--json"]) == 0
@@ -380,7 +380,7 @@ def test_bench_plan_json(capsys, tmp_path, monkeypatch):
 
 def test_best_cost_curve_known_answer():
     """best_cost_curve is the step function of the history: nan before the first solution and after the end."""
-    from dgmp.plots import best_cost_curve
+    from dgmp.study.plots import best_cost_curve
 
     h = [(100, 5.0, 0.1), (300, 4.0, 0.3)]
     got = best_cost_curve(h, np.array([50, 100, 200, 300, 400]))
@@ -391,7 +391,7 @@ def test_figure5_draws_every_method_on_log_axes(jar_plan):
     """figure5 draws one labelled curve per method on log-log axes and refuses an empty method."""
     from matplotlib.figure import Figure
 
-    from dgmp.plots import figure5
+    from dgmp.study.plots import figure5
 
     other = [(s, 3 * c, sec) for s, c, sec in jar_plan.history]
     fig = figure5({"MC-RRM": [jar_plan.history, jar_plan.history], "PRM": [other]})
@@ -405,7 +405,7 @@ def test_figure5_draws_every_method_on_log_axes(jar_plan):
 
 def test_guide_figures(model):
     """The chapter-4 figures draw the guide against the mean; a guide of the wrong shape is refused."""
-    from dgmp import plots
+    from dgmp.study import plots
 
     guide = pf.carry_path(T)
     hit = Checker(pf.jar_scene(), "spoon").in_collision(guide)
@@ -441,7 +441,7 @@ def test_pruning_keeps_the_robot_history(jar_problem, jar_plan):
 
 def test_joint_term_bound_edge_sum_is_the_sum_over_the_edge_terms(jar_problem):
     """The closed-form edge sum equals the bound summed over mcrrm's interpolation points."""
-    from dgmp.mcrrm import _edge_terms
+    from dgmp.problem import edge_terms as _edge_terms
 
     rng = np.random.default_rng(6)
     n = 4000
@@ -474,7 +474,7 @@ def test_closed_form_pruning_prunes_what_the_pointwise_bound_prunes(jar_problem,
 
 def test_stop_threshold_is_the_guide_cost_plus_D_per_slot(model, jar_problem):
     """stop_threshold = Σ_{t>=1} H(guide_t, t) + (T - 1) · D, D the model's feature dimension."""
-    from dgmp.mcrrm import trajectory_cost
+    from dgmp.problem import trajectory_cost
 
     guide_cost = trajectory_cost(jar_problem, jar_problem.guide, np.arange(T))
     D = model.mean.shape[1]

@@ -1,4 +1,4 @@
-"""Animations of executed plans (dgmp.render) and the `dgmp render` command."""
+"""Animations of executed plans (dgmp.study.render) and the `dgmp render` command."""
 
 from pathlib import Path
 
@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import cli, planning, render, tasks
-from dgmp.scene import write_scene
+from dgmp import planning
+from dgmp.study import cli, render
+from dgmp.world import tasks
+from dgmp.world.scene import write_scene
 
 T = 60
 DT = 0.1
@@ -67,8 +69,9 @@ def test_mp4_is_readable_with_one_frame_per_step(files, tmp_path):
 def test_sugar_appears_only_after_the_scoop_fills_the_spoon():
     """With the sugar, the frames from the moment the demonstration's scoop fills the spoon on
     show grains (differ from the robot alone); the frames before it are the same as without."""
-    from dgmp import demos, evaluate
-    from dgmp.scene import Scene
+    from dgmp.learning import demos
+    from dgmp.judging import evaluate
+    from dgmp.world.scene import Scene
 
     d = demos.load_demonstrations(DEMOS)[0]
     scene = Scene("sugar", dict(d.landmarks), (), tasks.nominal_scene("sugar").table)
@@ -104,8 +107,8 @@ def test_bad_render_arguments_exit_2_and_write_nothing(files, tmp_path, capsys, 
 
 
 def test_render_cameras_of_the_cli_are_the_simulators():
-    """The camera names `dgmp render` offers are exactly dgmp.sim.CAMERAS."""
-    from dgmp import sim
+    """The camera names `dgmp render` offers are exactly dgmp.world.sim.CAMERAS."""
+    from dgmp.world import sim
 
     assert sorted(cli.RENDER_CAMERAS) == sorted(sim.CAMERAS)
 
@@ -123,7 +126,7 @@ def test_snapshot_grid_titles_do_not_overlap():
     apart; the same titles unwrapped overlap (the check can fail)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from dgmp import plots
+    from dgmp.study import plots
 
     images = [np.full((360, 480, 3), 200, np.uint8)] * 8
     titles = [f"{label}, t = {s:.1f} s" for label in ("mean trajectory (collision: bowl, jar)",
@@ -146,7 +149,7 @@ def test_snapshot_grid_titles_do_not_overlap():
 def test_case_animations_show_each_saved_plan_of_an_experiment(tmp_path):
     """case_animations: one readable GIF per method whose plan the experiment saved, titled
     with the method and its status; animation_html embeds them all."""
-    from dgmp import experiment as ex
+    from dgmp.study import experiment as ex
 
     model = pf.hand_model(pf.carry_path(T))
     scene = pf.jar_scene()

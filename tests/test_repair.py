@@ -1,12 +1,15 @@
-"""Tests of the guide repair (dgmp.repair) on the hand-built carry model with the jar across it."""
+"""Tests of the guide repair (dgmp.planning.repair) on the hand-built carry model with the jar across it."""
 
 import numpy as np
 import pytest
 
 import planning_fixtures as pf
-from dgmp import mcrrm, planning, repair, tasks
-from dgmp.collision import Checker
-from dgmp.sim import World
+from dgmp import planning
+from dgmp.planning import repair
+from dgmp.problem import guide_arclength, trajectory_cost
+from dgmp.world import tasks
+from dgmp.world.collision import Checker
+from dgmp.world.sim import World
 
 T = 200
 
@@ -97,7 +100,7 @@ def test_mcrrm_repair_plans_a_free_path(jar_problem):
     assert plan.solved and plan.method == "mcrrm-repair"
     with World(pf.jar_scene(), "spoon") as world:
         assert not world.in_collision(plan.q).any()
-    assert plan.cost >= planning.trajectory_cost(jar_problem, jar_problem.guide, np.arange(T))
+    assert plan.cost >= trajectory_cost(jar_problem, jar_problem.guide, np.arange(T))
 
 
 def test_mcrrm_repair_with_a_budget_the_repair_uses_up_returns_a_plan(jar_problem):
@@ -128,8 +131,8 @@ def test_repaired_problem_measures_progress_on_the_unrepaired_guide(jar_problem)
 
     rep = planning.repaired_problem(jar_problem, 0)
     assert not np.array_equal(rep.guide, jar_problem.guide)
-    s = mcrrm.guide_arclength(jar_problem)
-    np.testing.assert_array_equal(mcrrm.guide_arclength(rep), s)
+    s = guide_arclength(jar_problem)
+    np.testing.assert_array_equal(guide_arclength(rep), s)
     own = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rep.guide, axis=0), axis=1))]
     assert own[-1] > s[-1]
     for bad in (s[::-1], s[:-1]):

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from dgmp import report
+from dgmp.study import report
 
 
 def full_results():
@@ -158,7 +158,7 @@ def test_the_variant_is_shown_beside_the_papers_dgmp_never_as_a_replication():
 
 def test_paper_rates_are_the_experiments():
     """The results page and the experiment tables use one record of the paper's counts."""
-    from dgmp import experiment
+    from dgmp.study import experiment
 
     assert experiment.PAPER_SUCCESS is report.PAPER_SUCCESS
     assert report.PAPER_SUCCESS == {"mcrrm": (22, 24), "mean": (3, 24), "rrt": (0, 24)}

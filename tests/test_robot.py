@@ -1,4 +1,4 @@
-"""Tests of dgmp.robot: joint data against the Nao reference, FK against PyBullet, Jacobians, IK, URDF."""
+"""Tests of dgmp.world.robot: joint data against the Nao reference, FK against PyBullet, Jacobians, IK, URDF."""
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -7,7 +7,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from dgmp import robot
+from dgmp.world import robot
 
 
 def _qibullet_nao_urdf() -> ET.Element:

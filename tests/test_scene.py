@@ -1,4 +1,4 @@
-"""Tests of dgmp.scene and dgmp.tasks: JSON IO and validation, vessel geometry, reachable nominal layouts."""
+"""Tests of dgmp.world.scene and dgmp.world.tasks: JSON IO and validation, vessel geometry, reachable nominal layouts."""
 
 import json
 from pathlib import Path
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from dgmp import robot, scene, tasks
-from dgmp.collision import Checker, Primitive
-from dgmp.scene import BOWL, CUP, Obstacle, Pose, Scene
-from dgmp.sim import World
+from dgmp.world import robot, scene, tasks
+from dgmp.world.collision import Checker, Primitive
+from dgmp.world.scene import BOWL, CUP, Obstacle, Pose, Scene
+from dgmp.world.sim import World
 
 
 def _full_scene(tmp_path) -> Scene:

@@ -1,11 +1,11 @@
-"""Tests of dgmp.sim: the PyBullet world, its reference queries and rendering."""
+"""Tests of dgmp.world.sim: the PyBullet world, its reference queries and rendering."""
 
 import numpy as np
 import pybullet as pb
 import pytest
 
-from dgmp import robot, sim, tasks
-from dgmp.scene import BOWL
+from dgmp.world import robot, sim, tasks
+from dgmp.world.scene import BOWL
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,10 @@ teaspoonful, the tilt-spill curves, and the fast judge against the reference."""
 import numpy as np
 import pytest
 
-from dgmp import planning, robot, sim, sugar, tasks
+from dgmp import planning
+from dgmp.judging import sugar
+from dgmp.judging.sugar import simulate_sugar
+from dgmp.world import robot, sim, tasks
 
 DT = 0.05
 
@@ -115,20 +118,20 @@ def test_simulate_sugar_rejects_bad_arguments(short_carry):
     t, q = short_carry
     scene = tasks.nominal_scene("sugar")
     with pytest.raises(ValueError, match="judge"):
-        sim.simulate_sugar(scene, t, q, 0.0, judge="guess")
+        simulate_sugar(scene, t, q, 0.0, judge="guess")
     with pytest.raises(ValueError, match="fill_time"):
-        sim.simulate_sugar(scene, t, q, t[-1] + 1.0)
+        simulate_sugar(scene, t, q, t[-1] + 1.0)
     with sim.World(scene, "towel") as world:
         with pytest.raises(ValueError, match="spoon"):
-            sim.simulate_sugar(world, t, q, 0.0)
+            simulate_sugar(world, t, q, 0.0)
 
 
 def test_fast_judge_level_carry_keeps_everything_and_is_deterministic(short_carry):
     """The fast judge: a level carry keeps every grain in the spoon; same input, same result."""
     t, q = short_carry
     with sim.World(tasks.nominal_scene("sugar")) as world:
-        a = sim.simulate_sugar(world, t, q, 0.0, judge="fast", record=True)
-        b = sim.simulate_sugar(world, t, q, 0.0, judge="fast")
+        a = simulate_sugar(world, t, q, 0.0, judge="fast", record=True)
+        b = simulate_sugar(world, t, q, 0.0, judge="fast")
     assert a.in_spoon == a.n_grains == len(sim.spoon_fill()) and a.spilled == 0
     assert a.where == b.where
     assert a.history["spoon"][-1] == a.n_grains
@@ -145,7 +148,7 @@ def test_reference_and_fast_judge_agree_level_35_and_60_degrees(short_carry):
     mild = sugar.tilted_carry(t, q, 35.0, 1.0, 4.0, 0.5)
     tilted = sugar.tilted_carry(t, q, 60.0, 1.0, 4.0, 0.5)
     with sim.World(tasks.nominal_scene("sugar")) as world:
-        out = {(name, judge): sim.simulate_sugar(world, t, qq, 0.0, judge=judge, settle=0.5)
+        out = {(name, judge): simulate_sugar(world, t, qq, 0.0, judge=judge, settle=0.5)
                for name, qq in (("level", q), ("mild", mild), ("tilted", tilted))
                for judge in ("reference", "fast")}
     for judge in ("reference", "fast"):
@@ -162,7 +165,6 @@ def test_validation_plans_round_trip_their_scene_and_skip_plans_that_never_scoop
     """save_validation_plans keeps scooping plans (per method, in case order) with their scene."""
     from types import SimpleNamespace
 
-    from dgmp import experiment
 
     from pathlib import Path
 
@@ -174,7 +176,7 @@ def test_validation_plans_round_trip_their_scene_and_skip_plans_that_never_scoop
     src = tmp_path / "plans"
     src.mkdir()
     for k, (cid, _) in enumerate(cases):
-        experiment.save_plan(src / f"{cid}-rrt.npz", plan, t, q, None if k == 0 else 0.2)
+        planning.save_plan(src / f"{cid}-rrt.npz", plan, t, q, None if k == 0 else 0.2)
     written = sugar.save_validation_plans(src, cases, ["rrt", "mean"], per_method=1,
                                           out=tmp_path / "kept")
     assert [p.name for p in written] == [f"{cases[1][0]}-rrt.npz"]
@@ -192,10 +194,10 @@ def test_validation_plans_round_trip_their_scene_and_skip_plans_that_never_scoop
 
 
 def test_bench_sugar_times_both_judges_on_the_same_trajectory(capsys):
-    """python -m dgmp.bench sugar --n 1 --json: both judges, counts that add up to the grains."""
+    """python -m dgmp.study.bench sugar --n 1 --json: both judges, counts that add up to the grains."""
     import json
 
-    from dgmp import bench
+    from dgmp.study import bench
 
     assert bench.main(["sugar", "--n", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -215,7 +217,7 @@ def test_fast_judge_agrees_with_the_committed_reference_on_the_validation_set():
 
     import pandas as pd
 
-    from dgmp import demos
+    from dgmp.learning import demos
 
     root = Path(__file__).parent.parent
     committed = pd.read_csv(root / "data" / "sugar" / "agreement.csv", index_col="name")
@@ -246,10 +248,10 @@ def test_agreement_problems_names_a_missed_spill_and_low_agreement():
 
 
 def test_bench_judge_times_the_committed_validation_plans(capsys):
-    """python -m dgmp.bench judge --n 2 --json: two plans judged, a status and seconds each."""
+    """python -m dgmp.study.bench judge --n 2 --json: two plans judged, a status and seconds each."""
     import json
 
-    from dgmp import bench
+    from dgmp.study import bench
 
     assert bench.main(["judge", "--n", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

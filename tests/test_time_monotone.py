@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from dgmp.mcrrm import (MCRRMOptions, alignment_measures, default_d_max, guide_arclength,
-                        plan_mcrrm, time_index, time_index_window, trajectory_cost)
-from dgmp.planar import (HAIRPIN_OBSTACLE, hairpin_curve, hairpin_problem, planar_problem,
-                         points_in_polygons, time_grid_optimum)
+from dgmp.fast.mcrrm import plan_mcrrm
+from dgmp.problem import (MCRRMOptions, alignment_measures, default_d_max, guide_arclength,
+                          time_index, time_index_window, trajectory_cost)
+from dgmp.world.planar import (HAIRPIN_OBSTACLE, hairpin_curve, hairpin_problem, planar_problem,
+                               points_in_polygons, time_grid_optimum)
 
 SAMPLES = 2000
 

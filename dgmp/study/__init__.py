@@ -1,0 +1,12 @@
+"""The study: experiments over case sets, the results page, figures, benchmarks, the book.
+
+Chapters 6 (the sugar experiment), 8 and the results page walk through it.
+
+* :mod:`~dgmp.study.experiment`: a case set planned by several methods and judged
+  (``RESULTS.csv``);
+* :mod:`~dgmp.study.report`: success rates, intervals and the paper's numbers;
+* :mod:`~dgmp.study.plots`, :mod:`~dgmp.study.render`: the figures and the rendered frames;
+* :mod:`~dgmp.study.bench`: ``python -m dgmp.study.bench``, benchmarks that print figures;
+* :mod:`~dgmp.study.book`: ``python -m dgmp.study.book``, runs every chapter and builds the book;
+* :mod:`~dgmp.study.cli`: the ``dgmp`` command.
+"""
