@@ -201,6 +201,22 @@ def test_not_strict_shows_not_run():
     assert row(table, "planning time, no obstacle").replication == "0.300 s"
 
 
+def test_a_skipped_variant_is_not_required():
+    """A chapter that recorded ``variant: None`` (it did not run its variant, e.g. on the reference
+    engine) leaves the variant's rows 'not run' under strict; without that record they raise."""
+    results = full_results()
+    for part in (results["06_sugar_experiment"], results["06_sugar_experiment"]["heldout"]):
+        del part["methods"]["mcrrm-repair"]
+    results["06_sugar_experiment"].pop("variant", None)
+    with pytest.raises(report.MissingResultError, match="mcrrm-repair"):
+        report.results_table(results)
+    results["06_sugar_experiment"]["variant"] = None
+    table = report.results_table(results)
+    r = row(table, "DGMP, repaired guide (ours) successes, committed")
+    assert (r.replication, r.comparison) == (report.NOT_RUN, "—")
+    assert row(table, "RRT successes, committed").replication != report.NOT_RUN
+
+
 def test_chapters_outside_the_build_are_not_required():
     """Strict checks only the chapters of this build; rows of the others read 'not run'."""
     results = {k: v for k, v in full_results().items() if k in ("03_learning", "05_mcrrm")}

@@ -545,7 +545,9 @@ def results_table(results: dict, chapters=None, strict: bool = True,
     Raises
     ------
     MissingResultError
-        If ``strict`` and a chapter of this build did not record an entry the table needs.
+        If ``strict`` and a chapter of this build did not record an entry the table needs (a
+        variant's row, kind ``"beside"``, is not needed when its chapter recorded
+        ``"variant": None``: it skipped the variant, e.g. on an engine it does not plan on).
     """
     import pandas as pd
 
@@ -572,7 +574,9 @@ def results_table(results: dict, chapters=None, strict: bool = True,
                 else:
                     replication, comparison = compare(row.kind, values, row.paper)
         except MissingResultError:
-            if strict and expected:
+            skipped = (row.kind == "beside"
+                       and results.get(row.chapter, {}).get("variant", NOT_RUN) is None)
+            if strict and expected and not skipped:
                 raise
             replication, comparison = NOT_RUN, "—"
         paper = row.paper_text
