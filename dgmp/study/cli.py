@@ -15,6 +15,10 @@ Commands follow the method's data flow::
     dgmp experiment --task sugar --cases CASES.json --out RESULTS.csv [--methods ...]
                 [--samples N] [--jobs J] [--model MODEL.npz | --demos DIR] [--resume]
                 [--engine {fast,reference}]
+    dgmp cases  --task sugar --n N --seed S --out CASES.json [--prefix ID]
+    dgmp sweep  --cases CASES.json [...] --methods M [...] --seeds 0-9 --out DIR
+                [--samples N ...] [--demos-subsets K ...] [--ridges R ...] [--d-max D ...]
+                [--scheduler tcp://HOST:8786 | --workers N]
 
 Exit status: 0 success; 1 the method ran but found no plan or the plan failed (``plan``: also a
 plan its own collision check refuses), or an unexpected internal error (one line; set
@@ -98,6 +102,21 @@ def _positive_number(text: str) -> float:
 _positive_number.__name__ = "positive number"
 COUNT, NATURAL = _integer(1), _integer(0)
 POSITIVE = _positive_number
+
+
+def _seeds(text: str) -> list[int]:
+    """An argparse type: a seed ``3`` or an inclusive range ``0-9`` (a list of seeds)."""
+    first, dash, last = text.partition("-")
+    try:
+        low, high = int(first), int(last if dash else first)
+    except ValueError:
+        low = high = -1
+    if low < 0 or high < low:
+        raise argparse.ArgumentTypeError(f"expected a seed >= 0 or a range like 0-9, got {text!r}")
+    return list(range(low, high + 1))
+
+
+_seeds.__name__ = "seed or range"
 
 
 def check_out(path: Path, flag: str = "--out", folder: bool = False) -> None:
@@ -487,6 +506,71 @@ def _experiment(args) -> int:
     return EXIT_OK
 
 
+def _add_run_args(p) -> None:
+    """The options of how ``experiment`` and ``sweep`` run and judge each plan."""
+    p.add_argument("--judge", choices=JUDGE_CHOICES, default="fast",
+                   help="the sugar simulation of every execution: fast (default), reference "
+                        "(every grain, slow) or contact (contacts and the scoop only)")
+    p.add_argument("--feasibility-samples", type=NATURAL, default=20_000,
+                   help="budget of each feasibility search segment (default 20000; 0 skips "
+                        "the feasibility check)")
+    p.add_argument("--converge-window", type=NATURAL, default=10_000,
+                   help="stop MC-RRM/PRM when the best cost fell by at most 1%% over this many "
+                        "samples (default 10000; 0: always use the whole --samples budget)")
+
+
+def _cases(args) -> int:
+    from dgmp.world import tasks
+
+    check_out(args.out)
+    seed = tasks.SUGAR_CASE_SEED if args.seed is None else args.seed
+    cases = tasks.sugar_cases(n=args.n, seed=seed, prefix=args.prefix)
+    tasks.write_cases(args.out, cases)
+    print(f"wrote {args.out}: {len(cases)} {args.task} cases (seed {seed})", file=sys.stderr)
+    return EXIT_OK
+
+
+def _sweep(args) -> int:
+    from dgmp.learning import demos
+    from dgmp.study import sweep
+    from dgmp.world import tasks
+
+    check_out(args.out, folder=True)
+    case_sets = {}
+    for path in args.cases:
+        if path.stem in case_sets:
+            raise ValueError(f"--cases: two case sets named {path.stem!r}; rename one file")
+        case_sets[path.stem] = tasks.read_cases(path, task=args.task)
+    folder = args.demos if args.demos is not None else _default_demos()
+    ds = demos.load_demonstrations(folder)
+    for k in args.demos_subsets or ():
+        if k > len(ds):
+            raise ValueError(f"--demos-subsets: {k} demonstrations asked for, {folder} has "
+                             f"{len(ds)}")
+    seeds = sorted({s for group in args.seeds for s in group})
+    start = time.perf_counter()
+    try:
+        df = sweep.sweep(case_sets, ds, args.methods, seeds, args.out, budgets=args.samples,
+                         demo_counts=args.demos_subsets or (None,),
+                         ridges=args.ridges or (None,), d_maxes=args.d_max or (None,),
+                         judge=args.judge, feasibility_samples=args.feasibility_samples,
+                         converge_window=args.converge_window or None, engine=args.engine,
+                         subset_seed=args.subset_seed, scheduler=args.scheduler,
+                         workers=args.workers, progress=not args.quiet)
+    except BaseException as exc:
+        stop = _interruption(exc)
+        if stop is not None and (args.out / "tasks").is_dir():
+            kept = len(list((args.out / "tasks").glob("*.json")))
+            raise Interrupted(stop.signum, f"{kept} finished tasks kept in {args.out / 'tasks'} "
+                                           f"(the same command continues)") from exc
+        raise
+    errors = df["status"].str.startswith("error")
+    print(f"wrote {args.out / 'RESULTS.csv'}: {len(df)} plans in "
+          f"{time.perf_counter() - start:.1f} s ({int(errors.sum())} with errors)",
+          file=sys.stderr)
+    return EXIT_FAILED if len(df) and errors.all() else EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with one sub-command per pipeline step."""
     from dgmp.planning.methods import NAMES as methods  # every planning method (dgmp.planning.methods.REGISTRY)
@@ -590,15 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sample budget (default 100000)")
     p.add_argument("--jobs", type=COUNT, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=NATURAL, default=0)
-    p.add_argument("--judge", choices=JUDGE_CHOICES, default="fast",
-                   help="the sugar simulation of every execution: fast (default), reference "
-                        "(every grain, slow) or contact (contacts and the scoop only)")
-    p.add_argument("--feasibility-samples", type=NATURAL, default=20_000,
-                   help="budget of each feasibility search segment (default 20000; 0 skips "
-                        "the feasibility check)")
-    p.add_argument("--converge-window", type=NATURAL, default=10_000,
-                   help="stop MC-RRM/PRM when the best cost fell by at most 1%% over this many "
-                        "samples (default 10000; 0: always use the whole --samples budget)")
+    _add_run_args(p)
     p.add_argument("--engine", choices=ENGINE_CHOICES, default="fast",
                    help=ENGINE_HELP + "; recorded in the journal, so --resume never mixes them")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -611,6 +687,60 @@ def build_parser() -> argparse.ArgumentParser:
                         help="learn from this folder of demonstrations (default data/demos/sugar "
                              "when no --model is given)")
     p.set_defaults(func=_experiment)
+
+    p = sub.add_parser("cases", help="write a case set drawn by the test-case generator",
+                       description="Draw N sugar test cases (the bowl moved, one novel obstacle "
+                       "across the carry; dgmp.world.tasks.sugar_cases) and write them as a "
+                       "case-set JSON file, e.g. ten times the paper's 27 for a sweep.")
+    p.add_argument("--task", choices=("sugar",), default="sugar")
+    p.add_argument("--n", type=COUNT, default=27, help="number of cases (default 27)")
+    p.add_argument("--seed", type=NATURAL, default=None,
+                   help="seed of the placements (default 2024, the committed case set's)")
+    p.add_argument("--prefix", default="sugar", help="start of the case ids (default sugar)")
+    p.add_argument("--out", type=Path, required=True, help="case-set JSON file to write")
+    p.set_defaults(func=_cases)
+
+    p = sub.add_parser("sweep", help="run a grid of cases x methods x seeds x settings on Dask",
+                       description="Plan and judge every (case set, case, method, seed, setting) "
+                       "of the grid on a dask.distributed cluster: an embedded LocalCluster of "
+                       "--workers single-threaded processes (default one per core), or the "
+                       "cluster whose scheduler is at --scheduler (start one with 'dask "
+                       "scheduler', then 'dask worker ADDRESS' on each machine, in the "
+                       "environment of environment.lock). Each finished task's row is written to "
+                       "DIR/tasks as it arrives; DIR/RESULTS.csv is the merged table. Rerunning "
+                       "the same command (or one with more seeds or settings) runs only the "
+                       "tasks without a row. Seeds as in 'dgmp experiment' (experiment.case_seed).")
+    p.add_argument("--task", choices=("sugar",), default="sugar")
+    p.add_argument("--cases", type=Path, nargs="+", required=True,
+                   help="case-set JSON files (each named by its file's stem)")
+    p.add_argument("--methods", nargs="+", choices=methods, default=["mcrrm", "mean", "rrt"])
+    p.add_argument("--seeds", type=_seeds, nargs="+", default=[[0]],
+                   help="base seeds: numbers or ranges like 0-9 (default 0)")
+    p.add_argument("--samples", type=COUNT, nargs="+", default=[100_000],
+                   help="sample budgets (default 100000)")
+    p.add_argument("--demos-subsets", type=_integer(2), nargs="+", default=None,
+                   help="numbers of demonstrations to learn from, each subset drawn with "
+                        "--subset-seed (default: all)")
+    p.add_argument("--ridges", type=POSITIVE, nargs="+", default=None,
+                   help="covariance ridges of the learned model (LearnOptions.ridge; default "
+                        "its default)")
+    p.add_argument("--d-max", type=POSITIVE, nargs="+", default=None,
+                   help="MC-RRM extension steps, joint units (default MCRRMOptions' default)")
+    p.add_argument("--subset-seed", type=NATURAL, default=0,
+                   help="seed of the demonstration subsets (default 0)")
+    p.add_argument("--demos", type=Path, default=None,
+                   help="folder of demonstrations (default data/demos/sugar of this repository)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="sweep folder (created; an existing one is continued)")
+    cluster = p.add_mutually_exclusive_group()
+    cluster.add_argument("--scheduler", default=None,
+                         help="address of a running Dask scheduler, e.g. tcp://host:8786")
+    cluster.add_argument("--workers", type=COUNT, default=None,
+                         help="worker processes of the embedded cluster (default: one per core)")
+    _add_run_args(p)
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="fast", help=ENGINE_HELP)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sweep)
     return parser
 
 

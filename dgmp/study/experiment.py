@@ -175,7 +175,8 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
              feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
              converge_window: int | None = CONVERGE_WINDOW,
              plans_dir=None, demos=None,
-             seconds: float | None = None, rrt_via=None, engine: str = "fast") -> list[dict]:
+             seconds: float | None = None, rrt_via=None, engine: str = "fast",
+             options: dict | None = None) -> list[dict]:
     """All methods on one case; exceptions become the rows' status.
 
     Parameters
@@ -213,6 +214,9 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
         ``"fast"`` or ``"reference"``: the engine of the cost metric, the guiding path and the
         collision checkers of the planning problem and of the feasibility search
         (:func:`dgmp.planning.build_problem`).
+    options : dict, optional
+        Further options of every sampling planner (``planning.plan_problem``'s ``**options``,
+        e.g. ``{"d_max": 0.1}`` for MC-RRM), after the ones above.
 
     Returns
     -------
@@ -232,6 +236,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
             r["status"] = _error(exc)
         return rows
     rows = [_row(case_id, m, feasible) for m in methods]
+    extra = dict(options or {})
     world = None
     try:
         from dgmp.world import sim
@@ -262,6 +267,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
                                else tuple(rrt_via or ()))
                         if via:
                             options["via"] = via
+                    options.update(extra)
                     plan = planning.plan_problem(problem, method, samples=samples, seed=s,
                                                  **options)
                 row.update(cost=float(plan.cost), plan_seconds=float(plan.seconds),
@@ -308,8 +314,6 @@ def _worker_terminated(signum, frame):
 
     util._run_finalizers(0)
     os._exit(128 + signum)
-    import numba
-    numba.set_num_threads(1)  # the workers already share the cores (the compiled edge costs)
 
 
 def _worker(case_id, scene, *args):
