@@ -15,6 +15,7 @@ parts:
       - file: notebooks/07_table_cleaning
       - file: notebooks/08_beyond
       - file: notebooks/09_time_monotone
+      - file: notebooks/10_how_sure
   - caption: Results
     chapters:
       - file: notebooks/results

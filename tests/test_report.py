@@ -39,6 +39,10 @@ def full_results():
                                           "median_cost": None, "median_plan_seconds": 0.1}}},
         "09_time_monotone": {"original": {"misalignment_slots": 3.5},
                              "variant": {"misalignment_slots": 1.25}},
+        "10_how_sure": {"cases": 27, "plans": 900,
+                        "methods": {"mcrrm, 16000 samples, 3 seeds": {"successes": 50, "feasible": 81,
+                                                                    "rate": 50 / 81}},
+                        "headline": {"mcrrm vs mean: McNemar p": 0.001}},
     }
 
 

@@ -33,6 +33,11 @@ judge
     Seconds per judged plan: the whole judgement (contacts, scoop, the fast grain judge) of each
     committed validation plan of ``data/sugar/plans`` (``--n``: the first n).
 
+sweep
+    Plans per second and overhead per plan of ``experiment.run``'s process pool and of ``dgmp
+    sweep``'s Dask ``LocalCluster`` on the same small grid, two workers each, interleaved in one
+    run (``--n``: cases, default 6).
+
 sugar
     The reference grain judge (every grain simulated) and the fast judge on the first committed
     sugar demonstration (``--n`` simulated seconds after the fill; default up to the end of its
@@ -342,8 +347,73 @@ def bench_judge(n: int | None = None, seed: int = 0) -> dict:
             "python": platform.python_version()}
 
 
+def bench_sweep(n: int | None = None, seed: int = 0) -> dict:
+    """The executors side by side on the same small grid: ``experiment.run``'s process pool
+    against ``dgmp sweep``'s embedded Dask ``LocalCluster``, two workers each, pool first, then
+    the cluster, then both again (the figures of the second round are reported beside the first).
+
+    The grid: the first ``n`` committed sugar cases (default 6) x the mean trajectory and RRT with
+    800 samples, seed ``seed``, no feasibility search. Per executor: wall seconds, plans per
+    second, and the overhead per plan: wall time minus the plans' own seconds (planning and
+    judging, from the sweep's rows) spread over the two workers (and, for the sweep, the one
+    learning of its model), divided by the plans. The cluster's start-up is timed apart. A sweep
+    task builds its planning problem and PyBullet world for one method, a pool task for all the
+    methods of its case.
+    """
+    import tempfile
+
+    from dgmp.learning import demos as demos_mod
+    from dgmp.learning import model as model_mod
+    from dgmp.study import experiment, sweep
+    from dgmp.world import tasks
+
+    n = 6 if n is None else int(n)
+    if n < 1:
+        raise ValueError(f"--n: expected a positive number of cases, got {n}")
+    folder = Path(__file__).resolve().parents[2] / "data" / "demos" / "sugar"
+    ds = demos_mod.load_demonstrations(folder)
+    cases = tasks.read_cases(folder.parents[1] / "cases" / "sugar.json")[:n]
+    start = time.perf_counter()
+    m = model_mod.learn(ds)
+    learn = time.perf_counter() - start      # the sweep learns its model once more, inside
+    methods, budget, workers = ("mean", "rrt"), 800, 2
+    plans = len(cases) * len(methods)
+    out = {"benchmark": "sweep", "cases": len(cases), "plans": plans, "workers": workers,
+           "rounds": {}}
+    work = None
+    for round_ in (1, 2):
+        figures = {}
+        start = time.perf_counter()
+        experiment.run(cases, m, methods=methods, samples=budget, seed=seed, jobs=workers,
+                       progress=False, feasibility_samples=0, demos=ds)
+        pool = time.perf_counter() - start
+        start = time.perf_counter()
+        client = sweep.open_client(workers=workers)
+        started = time.perf_counter() - start
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                start = time.perf_counter()
+                df = sweep.sweep({"sugar": cases}, ds, methods, [seed], Path(tmp) / "sw",
+                                 budgets=(budget,), feasibility_samples=0, client=client,
+                                 progress=False, log=None)
+                cluster = time.perf_counter() - start
+        finally:
+            sweep.close_client(client)
+        work = float(df["task_seconds"].sum()) / workers
+        for name, wall, extra in (("process_pool", pool, 0.0),
+                                  ("dask_local_cluster", cluster, learn)):
+            figures[name] = {"wall_seconds": wall, "plans_per_second": plans / wall,
+                             "overhead_per_plan_seconds": max(wall - extra - work, 0.0) / plans}
+        figures["dask_local_cluster"]["startup_seconds"] = started
+        out["rounds"][str(round_)] = figures
+    out["plan_seconds_per_worker"] = work
+    out["learn_seconds"] = learn
+    out["python"] = platform.python_version()
+    return out
+
+
 BENCHMARKS = {"collision": bench_collision, "judge": bench_judge, "learn": bench_learn,
-              "plan": bench_plan, "sugar": bench_sugar}
+              "plan": bench_plan, "sugar": bench_sugar, "sweep": bench_sweep}
 """Benchmark name -> function ``(n, seed) -> dict``."""
 
 

@@ -1606,3 +1606,44 @@ def judge_agreement_figure(table) -> Figure:
     ax.legend(fontsize=8)
     ax.grid(True, axis="x", alpha=0.3)
     return fig
+
+
+def rate_budget_figure(rates, labels: dict | None = None) -> Figure:
+    """Success rate against the sample budget, one line per method, with 95% intervals.
+
+    Parameters
+    ----------
+    rates : pandas.DataFrame
+        From :func:`dgmp.study.uncertainty.rates` grouped by ``("method", "budget")``; a method
+        without a budget (``"default"``, e.g. the mean trajectory) is drawn as a level band.
+    labels : dict, optional
+        Method name to legend label.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    labels = labels or {}
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    numeric = rates[rates["budget"] != "default"]
+    budgets = sorted({float(b) for b in numeric["budget"]}) or [1.0]
+    for method, g in rates.groupby("method", sort=False):
+        label = labels.get(method, method)
+        if (g["budget"] == "default").all():
+            r = g.iloc[0]
+            line = ax.axhline(r["rate"], ls="--", lw=1.2, label=f"{label} (no budget)")
+            ax.axhspan(r["rate_low"], r["rate_high"], color=line.get_color(), alpha=0.12)
+            continue
+        g = g.assign(budget=g["budget"].astype(float)).sort_values("budget")
+        yerr = np.vstack([g["rate"] - g["rate_low"], g["rate_high"] - g["rate"]])
+        ax.errorbar(g["budget"], g["rate"], yerr=yerr, marker="o", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_xticks(budgets)
+    ax.set_xticklabels([f"{b / 1000:g}k" for b in budgets])
+    ax.set_xlabel("sample budget")
+    ax.set_ylabel("success rate (95% Wilson interval)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig

@@ -303,7 +303,7 @@ PAPER_ROWS = (
 )
 """The rows every build shows, in order; the paper's values are those of Sec. 4."""
 
-BEYOND_CHAPTERS = ("08_beyond", "09_time_monotone")
+BEYOND_CHAPTERS = ("08_beyond", "09_time_monotone", "10_how_sure")
 """Chapters whose recorded figures the table lists whole, as rows beyond the paper."""
 
 
