@@ -67,3 +67,15 @@ def test_paired_test_refuses_several_plans_per_pair():
     with pytest.raises(ValueError, match="several plans per case and seed"):
         uncertainty.paired_test(df, "a", "b")
     assert uncertainty.paired_test(df, "a", "b", where={"budget": 2000.0})["pairs"] == 1
+
+
+def test_rate_budget_figure_draws_a_line_per_budgeted_method_and_a_level_for_the_rest():
+    from dgmp.study import plots
+
+    outcomes = {(m, f"c{i}", 0): i % 2 == 0 for m in ("a", "b") for i in range(4)}
+    df = table(outcomes)
+    df.loc[df.method == "b", "budget"] = np.nan
+    df = pd.concat([df, table({("a", f"c{i}", 0): True for i in range(4)}).assign(budget=2000.0)])
+    ax = plots.rate_budget_figure(uncertainty.rates(df), labels={"a": "A"}).axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["b (no budget)", "A"]
+    assert len(ax.containers) == 1 and list(ax.containers[0].lines[0].get_ydata()) == [0.5, 1.0]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 
 def figure4(problem, plan, obstacles, snapshot_samples=None) -> Figure:
@@ -1628,17 +1629,19 @@ def rate_budget_figure(rates, labels: dict | None = None) -> Figure:
     ax = fig.subplots()
     numeric = rates[rates["budget"] != "default"]
     budgets = sorted({float(b) for b in numeric["budget"]}) or [1.0]
-    for method, g in rates.groupby("method", sort=False):
-        label = labels.get(method, method)
+    for i, (method, g) in enumerate(rates.groupby("method", sort=False)):
+        label, color = labels.get(method, method), f"C{i}"
         if (g["budget"] == "default").all():
             r = g.iloc[0]
-            line = ax.axhline(r["rate"], ls="--", lw=1.2, label=f"{label} (no budget)")
-            ax.axhspan(r["rate_low"], r["rate_high"], color=line.get_color(), alpha=0.12)
+            ax.axhline(r["rate"], ls="--", lw=1.2, color=color, label=f"{label} (no budget)")
+            ax.axhspan(r["rate_low"], r["rate_high"], color=color, alpha=0.12, lw=0)
             continue
         g = g.assign(budget=g["budget"].astype(float)).sort_values("budget")
         yerr = np.vstack([g["rate"] - g["rate_low"], g["rate_high"] - g["rate"]])
-        ax.errorbar(g["budget"], g["rate"], yerr=yerr, marker="o", capsize=3, label=label)
+        ax.errorbar(g["budget"], g["rate"], yerr=yerr, marker="o", capsize=3, color=color,
+                    label=label)
     ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(budgets)
     ax.set_xticklabels([f"{b / 1000:g}k" for b in budgets])
     ax.set_xlabel("sample budget")
