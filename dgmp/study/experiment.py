@@ -64,6 +64,7 @@ from dgmp.study.report import PAPER_SUCCESS, format_rate, intervals_overlap, wil
 from dgmp.world.collision import Checker
 
 __all__ = ["COLUMNS", "METHODS", "CONVERGE_WINDOW", "blocking_spots", "case_seed", "run_case",
+           "case_feasibility",
            "with_feasibility", "journal_path", "read_journal",
            "run", "write_results", "read_results", "summarize", "wilson_interval", "format_rate",
            "PAPER_SUCCESS", "METHOD_LABELS", "VARIANT_NOTE", "paper_table", "side_by_side",
@@ -226,17 +227,13 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     feasible = None
     try:
         if feasibility_samples:
-            feasible, _ = ev.feasibility(scene, samples=feasibility_samples,
-                                         seed=case_seed(seed, case_id, "feasibility"),
-                                         checker=None if engine == "fast" else
-                                         Checker(scene, "spoon", engine=engine))
+            feasible = case_feasibility(case_id, scene, seed, feasibility_samples, engine)
     except Exception as exc:  # the rows say so; the run goes on
         rows = [_row(case_id, m, None) for m in methods]
         for r in rows:
             r["status"] = _error(exc)
         return rows
     rows = [_row(case_id, m, feasible) for m in methods]
-    extra = dict(options or {})
     world = None
     try:
         from dgmp.world import sim
@@ -254,22 +251,22 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
         for row, method in zip(rows, methods):
             s = case_seed(seed, case_id, method)
             try:
-                options = ({"converge_window": converge_window}
+                planner = ({"converge_window": converge_window}
                            if method in planning.ROADMAP_METHODS else {})
                 entry = registry.get(method)
                 if entry.kind == "demos":  # a peer LfD method (DMP), not a sampling planner
                     plan = entry.resolve_planner()(model, scene, demos, problem=problem)
                 else:
                     if seconds is not None:  # a wall-clock budget (chapter 8)
-                        options["seconds"] = seconds
+                        planner["seconds"] = seconds
                     if method in planning.VIA_METHODS:
                         via = (ev.key_slots(model, demos) if rrt_via is None and demos
                                else tuple(rrt_via or ()))
                         if via:
-                            options["via"] = via
-                    options.update(extra)
+                            planner["via"] = via
+                    planner.update(options or {})
                     plan = planning.plan_problem(problem, method, samples=samples, seed=s,
-                                                 **options)
+                                                 **planner)
                 row.update(cost=float(plan.cost), plan_seconds=float(plan.seconds),
                            samples=int(plan.samples))
                 if not plan.solved:
@@ -290,6 +287,16 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     finally:
         world.close()
     return rows
+
+
+def case_feasibility(case_id: str, scene, seed: int, samples: int = ev.FEASIBILITY_SAMPLES,
+                     engine: str = "fast") -> bool:
+    """Whether a case is feasible (:func:`dgmp.judging.evaluate.feasibility`), searched with the
+    case's seed (``case_seed(seed, case_id, "feasibility")``) and the engine's spoon checker."""
+    checker = None if engine == "fast" else Checker(scene, "spoon", engine=engine)
+    feasible, _ = ev.feasibility(scene, samples=samples,
+                                 seed=case_seed(seed, case_id, "feasibility"), checker=checker)
+    return feasible
 
 
 # ---------------------------------------------------------------------------

@@ -31,6 +31,7 @@ import os
 import sys
 import time
 import zlib
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -88,8 +89,6 @@ class Task:
 
 def _takes(method: str, field: str) -> bool:
     """Whether ``method``'s options have ``field`` (e.g. ``d_max``)."""
-    import dataclasses
-
     entry = registry.get(method)
     if entry.options is None:
         return False
@@ -208,27 +207,22 @@ def run_task(task: Task, scene, bundle, settings: dict) -> dict:
     ----------
     task : Task
     scene : Scene
-    bundle : (TaskModel, list of Demonstration)
+    bundle : (TaskModel, list of Demonstration) or None
         The model of the task's (demonstrations, ridge) and the demonstrations it was learned
-        from.
+        from; None for a feasibility task, which needs no model.
     settings : dict
         ``judge``, ``feasibility_samples``, ``converge_window``, ``engine``.
     """
     start = time.perf_counter()
-    model, demos = bundle
     if task.method == FEASIBILITY:
-        from dgmp.world.collision import Checker
-
         row = experiment._row(task.case, FEASIBILITY, None)
         try:
-            engine = settings["engine"]
-            row["feasible"], _ = ev.feasibility(
-                scene, samples=settings["feasibility_samples"],
-                seed=experiment.case_seed(task.seed, task.case, FEASIBILITY),
-                checker=None if engine == "fast" else Checker(scene, "spoon", engine=engine))
+            row["feasible"] = experiment.case_feasibility(
+                task.case, scene, task.seed, settings["feasibility_samples"], settings["engine"])
         except Exception as exc:
             row["status"] = experiment._error(exc)
     else:
+        model, demos = bundle
         options = {} if task.d_max is None else {"d_max": task.d_max}
         (row,) = experiment.run_case(
             task.case, scene, model, methods=(task.method,), samples=task.budget or 1,
@@ -355,7 +349,11 @@ def read_sweep(out) -> pd.DataFrame:
     out = Path(out)
     if not (out / "SWEEP.json").exists():
         raise ValueError(f"{out}: not a dgmp sweep folder (no SWEEP.json)")
-    df = _merge(list(_finished(out).values()))
+    return _sorted(_merge(list(_finished(out).values())))
+
+
+def _sorted(df: pd.DataFrame) -> pd.DataFrame:
+    """A sweep table in the order of :func:`read_sweep`."""
     return df.sort_values(["case_set", "case", "method", "seed", "budget", "demos", "ridge",
                            "d_max"], kind="stable").reset_index(drop=True)
 
@@ -484,16 +482,16 @@ def sweep(case_sets: dict, demos, methods, seeds, out, budgets=(100_000,), demo_
             say(f"sweep: scheduler {client.scheduler.address}, "
                 f"{len(client.scheduler_info()['workers'])} workers")
             bundles = {}
-            for mk in sorted({t.model_key for t in todo}, key=repr):
+            for mk in sorted({t.model_key for t in todo if t.method != FEASIBILITY}, key=repr):
                 t0 = time.perf_counter()
                 bundle = _learn(demos, mk[0], mk[1], subset_seed)
                 say(f"sweep: learned the model of {len(bundle[1])} demonstrations, ridge "
                     f"{mk[1] or 'default'} in {time.perf_counter() - t0:.1f} s")
                 bundles[mk] = client.scatter(bundle, broadcast=True, hash=False)
             for t in todo:
-                mk = t.model_key if t.method != FEASIBILITY else sorted(bundles, key=repr)[0]
+                bundle = bundles.get(t.model_key) if t.method != FEASIBILITY else None
                 futures.append(client.submit(run_task, t, scenes[(t.case_set, t.case)],
-                                             bundles[mk], settings, key=f"dgmp-{t.key}",
+                                             bundle, settings, key=f"dgmp-{t.key}",
                                              pure=False))
             by_key = {f.key: t for f, t in zip(futures, todo)}
             with tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="task",
@@ -517,7 +515,7 @@ def sweep(case_sets: dict, demos, methods, seeds, out, budgets=(100_000,), demo_
             if own:
                 close_client(client)
     df = _merge([done[t.key] for t in tasks])
-    whole = read_sweep(out)
+    whole = _sorted(_merge(list(done.values())))      # every row in DIR/tasks
     atomic_write_text(out / "RESULTS.csv", whole.to_csv(index=False, float_format="%.6g",
                                                         lineterminator="\n"))
     return df

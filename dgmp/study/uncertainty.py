@@ -35,6 +35,16 @@ def _label(values: pd.Series, default: str = "default") -> pd.Series:
     return values.astype(object).map(one)
 
 
+def _groups(df: pd.DataFrame, by, default: str = "default"):
+    """The counted rows (:func:`counted`) grouped by ``by`` with labelled settings; yields
+    ``(dict of by -> label, rows)`` in order of appearance."""
+    d = counted(df).copy()
+    for col in by:
+        d[col] = _label(d[col], default)
+    for key, g in d.groupby(list(by), sort=False):
+        yield dict(zip(by, key if isinstance(key, tuple) else (key,))), g
+
+
 def rates(df: pd.DataFrame, by=("method", "budget"), default: str = "default") -> pd.DataFrame:
     """Success rate of each group with its 95% Wilson interval (:func:`report.wilson_interval`).
 
@@ -58,14 +68,10 @@ def rates(df: pd.DataFrame, by=("method", "budget"), default: str = "default") -
         ``text`` (e.g. ``"20/27 (74%, 55-87%)"``).
     """
     rows = []
-    d = counted(df).copy()
-    for col in by:
-        d[col] = _label(d[col], default)
-    for key, g in d.groupby(list(by), sort=False):
-        key = key if isinstance(key, tuple) else (key,)
+    for key, g in _groups(df, by, default):
         n, s = len(g), int(g["success"].sum())
         low, high = wilson_interval(s, n)
-        rows.append(dict(zip(by, key), plans=n, successes=s, rate=s / n if n else np.nan,
+        rows.append(dict(key, plans=n, successes=s, rate=s / n if n else np.nan,
                          rate_low=low, rate_high=high, text=format_rate(s, n)))
     return pd.DataFrame(rows, columns=[*by, "plans", "successes", "rate", "rate_low",
                                        "rate_high", "text"])
@@ -81,17 +87,13 @@ def seed_spread(df: pd.DataFrame, by=("method", "budget")) -> pd.DataFrame:
         Columns ``*by``, ``cases``, ``seeds`` (per case, the most), ``always``, ``never``,
         ``sometimes``, ``sometimes_fraction``.
     """
-    d = counted(df).copy()
-    for col in by:
-        d[col] = _label(d[col])
     rows = []
-    for key, g in d.groupby(list(by), sort=False):
-        key = key if isinstance(key, tuple) else (key,)
+    for key, g in _groups(df, by):
         per_case = g.groupby(["case_set", "case"])["success"].agg(["sum", "count"])
         always = int((per_case["sum"] == per_case["count"]).sum())
         never = int((per_case["sum"] == 0).sum())
         n = len(per_case)
-        rows.append(dict(zip(by, key), cases=n, seeds=int(per_case["count"].max()),
+        rows.append(dict(key, cases=n, seeds=int(per_case["count"].max()),
                          always=always, never=never, sometimes=n - always - never,
                          sometimes_fraction=(n - always - never) / n if n else np.nan))
     return pd.DataFrame(rows)
@@ -100,11 +102,9 @@ def seed_spread(df: pd.DataFrame, by=("method", "budget")) -> pd.DataFrame:
 def per_seed_rates(df: pd.DataFrame, by=("method", "budget")) -> pd.DataFrame:
     """The rate each seed alone gives (over the cases), per group: what one run per case, the
     paper's protocol, could have reported. Columns ``*by``, ``seed``, ``rate``."""
-    d = counted(df).copy()
-    for col in by:
-        d[col] = _label(d[col])
-    out = d.groupby([*by, "seed"], sort=False)["success"].mean().rename("rate")
-    return out.reset_index()
+    return pd.DataFrame([dict(key, seed=seed, rate=float(g["success"].mean()))
+                         for key, group in _groups(df, by)
+                         for seed, g in group.groupby("seed", sort=False)])
 
 
 def paired_test(df: pd.DataFrame, a: str, b: str, where: dict | None = None) -> dict:
