@@ -17,7 +17,7 @@ import pytest
 import dgmp
 from dgmp import planning
 from dgmp.learning import demos, model
-from dgmp.study import cli, experiment
+from dgmp.study import cli, executor, experiment
 from dgmp.study import experiment as ex
 from dgmp.world import robot, scene, tasks
 from dgmp.world.scene import Obstacle, Pose
@@ -372,14 +372,20 @@ def _interrupt_after_first_case(cmd, out, signum):
     status, stderr and the processes it had started by then (pid -> start time)."""
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=REPO)
     journal = ex.journal_path(out)
-    while proc.poll() is None and not (journal.exists()
-                                       and len(journal.read_text().splitlines()) > 1):
+    while proc.poll() is None and not (journal.is_dir() and _finished_cases(journal)):
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before the first case was journalled"
     children = _descendants(proc.pid)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err, children
+
+
+def _finished_cases(journal):
+    try:
+        return ex.read_journal(journal)[1]
+    except ValueError:                   # its SWEEP.json not written yet
+        return {}
 
 
 def _no_results_file(out):
@@ -397,7 +403,7 @@ def test_sigterm_stops_every_worker_and_writes_no_results(tiny_run, tmp_path):
     assert "Traceback" not in err and "leaked" not in err, err
     lines = [line for line in err.splitlines() if not line.startswith("pybullet build time")]
     assert len(lines) == 1 and "interrupted by SIGTERM" in lines[0], err
-    assert len(children) >= 3            # forkserver, resource tracker, workers
+    assert len(children) >= 2            # the cluster's worker processes
     assert _alive(children) == []
     assert _no_results_file(out) == []
     _, done = ex.read_journal(ex.journal_path(out))
@@ -431,7 +437,7 @@ def test_sigint_then_resume_gives_the_table_of_an_uninterrupted_run(tiny_run, tm
 
 def test_journal_belongs_to_its_run(tmp_path):
     """An existing journal needs resume=True; resuming with other settings or a changed case is
-    refused; a last line cut short by a kill is ignored."""
+    refused; a row file cut short by a kill is not a finished task."""
     model = pf.hand_model(pf.carry_path(200))
     cases = [("a", pf.jar_scene()), ("b", pf.jar_scene((0.29, 0.0)))]
     kw = dict(methods=("mean",), samples=300, jobs=1, progress=False, judge="contact",
@@ -440,26 +446,35 @@ def test_journal_belongs_to_its_run(tmp_path):
     df = ex.run(cases, model, journal=journal, **kw)
     with pytest.raises(ValueError, match="exists.*--resume"):
         ex.run(cases, model, journal=journal, **kw)
-    with pytest.raises(ValueError, match="other settings.*'seed': 0"):
+    with pytest.raises(ValueError, match="other settings.*seed: 0 there, 1 now"):
         ex.run(cases, model, journal=journal, resume=True, **dict(kw, seed=1))
-    with pytest.raises(ValueError, match="other settings.*'engine': 'fast'"):
+    with pytest.raises(ValueError, match="other settings.*engine: 'fast' there, 'reference' now"):
         ex.run(cases, model, journal=journal, resume=True, **dict(kw, engine="reference"))
-    lines = journal.read_text().splitlines(keepends=True)         # a journal of an older dgmp
-    first = json.loads(lines[0])
-    del first["settings"]["engine"]
-    older = tmp_path / "old.csv.journal"
-    older.write_text(json.dumps(first) + "\n" + "".join(lines[1:]))
-    with pytest.raises(ValueError, match="other settings.*'engine': 'not recorded'"):
+    with pytest.raises(ValueError, match="planned from other model"):
+        ex.run(cases, pf.hand_model(pf.carry_path(180)), journal=journal, resume=True, **kw)
+    older = tmp_path / "old.csv.journal"                 # a journal without the engine setting
+    shutil.copytree(journal, older)
+    header = json.loads((older / "SWEEP.json").read_text())
+    del header["settings"]["engine"]
+    (older / "SWEEP.json").write_text(json.dumps(header))
+    with pytest.raises(ValueError, match="other settings.*engine: 'not recorded' there"):
         ex.run(cases, model, journal=older, resume=True, **kw)
     moved = [("a", pf.jar_scene((0.3, -0.02))), cases[1]]
     with pytest.raises(ValueError, match=r"cases \['a'\] differ"):
         ex.run(moved, model, journal=journal, resume=True, **kw)
-    with open(journal, "a") as f:
-        f.write('{"case": "c", "meth')                       # killed while writing
+    (tmp_path / "file.journal").write_text('{"dgmp_journal": 1}\n')    # an older dgmp's file
+    with pytest.raises(ValueError, match="is a file, not a folder"):
+        ex.run(cases, model, journal=tmp_path / "file.journal", resume=True, **kw)
+    (journal / "tasks" / "mean-cut.json").write_text('{"case": "c", "meth')   # killed mid-write
     header, done = ex.read_journal(journal)
     assert list(done) == ["a", "b"] and header["settings"]["samples"] == 300
     again = ex.run(cases, model, journal=journal, resume=True, **kw)   # nothing left to run
     pd.testing.assert_frame_equal(again, df)
+    ex.remove_journal(journal)
+    assert not journal.exists()
+    with pytest.raises(ValueError, match="not a dgmp"):
+        ex.remove_journal(tmp_path)                       # not a journal: left alone
+    assert older.exists()
 
 
 def test_an_interruption_inside_compiled_code_stops_the_run(tmp_path, monkeypatch):
@@ -467,10 +482,10 @@ def test_an_interruption_inside_compiled_code_stops_the_run(tmp_path, monkeypatc
     becoming a row's status; the cases finished before it stay in the journal."""
     model = pf.hand_model(pf.carry_path(200))
     cases = [("a", pf.jar_scene()), ("b", pf.jar_scene((0.29, 0.0)))]
-    real = ex.planning.plan_problem
+    real = executor.planning.plan_problem
 
     def plan_problem(problem, method, *args, **kwargs):
-        if ex.journal_path(tmp_path / "r.csv").read_text().count("\n") > 1:
+        if list((ex.journal_path(tmp_path / "r.csv") / "tasks").glob("*.json")):
             try:
                 raise KeyboardInterrupt
             except KeyboardInterrupt as exc:
@@ -478,7 +493,7 @@ def test_an_interruption_inside_compiled_code_stops_the_run(tmp_path, monkeypatc
                                   "set") from exc
         return real(problem, method, *args, **kwargs)
 
-    monkeypatch.setattr(ex.planning, "plan_problem", plan_problem)
+    monkeypatch.setattr(executor.planning, "plan_problem", plan_problem)
     with pytest.raises(KeyboardInterrupt):
         ex.run(cases, model, methods=("rrt",), samples=300, jobs=1, progress=False, judge="contact",
                feasibility_samples=0, journal=ex.journal_path(tmp_path / "r.csv"))

@@ -13,6 +13,7 @@ import pytest
 import planning_fixtures as pf
 from dgmp import planning
 from dgmp.judging import evaluate as ev
+from dgmp.study import executor
 from dgmp.study import experiment as ex
 from dgmp.world import robot, tasks
 from dgmp.world.scene import BOWL, CUP, Obstacle, Pose, to_json
@@ -283,19 +284,25 @@ def test_two_jobs_give_the_same_table_as_one(model):
 def _thread_settings(_):
     import os
 
+    import dask
     import numba
-    return os.environ.get("OPENBLAS_NUM_THREADS"), numba.get_num_threads()
+    return (os.environ.get("OPENBLAS_NUM_THREADS"), numba.get_num_threads(),
+            dask.config.get("distributed.worker.profile.enabled"))
 
 
 def test_worker_processes_run_one_blas_and_one_numba_thread():
-    """The pool of experiment.run: every worker, started on demand, has one thread of each (the
-    two workers already share the machine's cores); the parent's environment is restored."""
+    """The embedded cluster of experiment.run and dgmp sweep: every worker process has one thread
+    of each (the workers already share the machine's cores) and no statistical profiler; the
+    parent's environment is restored."""
     import os
 
     before = os.environ.get("OPENBLAS_NUM_THREADS")
-    with ex._worker_pool(2, None) as pool:
-        seen = list(pool.map(_thread_settings, range(6)))
-    assert seen == [("1", 1)] * 6
+    client = executor.open_client(workers=2)
+    try:
+        seen = list(client.run(_thread_settings, None).values())
+    finally:
+        executor.close_client(client)
+    assert seen == [("1", 1, False)] * 2
     assert os.environ.get("OPENBLAS_NUM_THREADS") == before
 
 
@@ -423,8 +430,8 @@ def test_format_rate_prints_count_percent_and_interval():
 
 def results_frame(rows):
     """A results table from (case, method, feasible, status) tuples."""
-    return ex._frame([{**ex._row(c, m, f), "success": st == "success", "status": st,
-                       "plan_seconds": 1.0} for c, m, f, st in rows])
+    return executor.results_frame([{**executor.empty_row(c, m, f), "success": st == "success",
+                                    "status": st, "plan_seconds": 1.0} for c, m, f, st in rows])
 
 
 def test_summarize_gives_each_rate_its_interval():

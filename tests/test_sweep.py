@@ -51,6 +51,9 @@ def test_grid_drops_the_settings_a_method_does_not_take(two_cases):
     assert all(t.budget is None and t.d_max is None for t in g if t.method == "mean")
     assert len({t.key for t in g}) == len(g)
     assert sweep.grid({"s": two_cases}, ["mean"], [0], feasibility=False)[0].method == "mean"
+    peers = sweep.grid({"s": two_cases}, ["ompl-rrtstar", "dmp"], [0], budgets=(300,),
+                       feasibility=False)
+    assert {t.method: t.budget for t in peers} == {"ompl-rrtstar": 300, "dmp": None}
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -102,7 +105,7 @@ def test_a_sweep_of_other_settings_is_refused(tmp_path, sugar_demos, two_cases, 
         sweep.sweep({"sugar": two_cases[:1]}, sugar_demos, ["mean"], [0], out, judge="contact",
                     feasibility_samples=0, client=client, progress=False, log=None)
     moved = [(two_cases[0][0], two_cases[1][1])]   # the same id, another scene
-    with pytest.raises(ValueError, match="case sets \\['sugar'\\] had other cases"):
+    with pytest.raises(ValueError, match=f"the cases \\['{two_cases[0][0]}'\\] differ"):
         sweep.sweep({"sugar": moved}, sugar_demos, ["mean"], [0], out, feasibility_samples=0,
                     client=client, progress=False, log=None)
 

@@ -101,6 +101,12 @@ class Method:
             return _resolve(self.reference)
         return self.resolve_planner()
 
+    @property
+    def sampled(self) -> bool:
+        """Whether a sample budget applies to it (the sampling planners and OMPL's; not the mean
+        trajectory or the DMP peer)."""
+        return self.options is not None or self.kind == "ompl"
+
     def resolve_options(self):
         """The options class, or None."""
         return None if self.options is None else _resolve(self.options)

@@ -34,9 +34,9 @@ judge
     committed validation plan of ``data/sugar/plans`` (``--n``: the first n).
 
 sweep
-    Plans per second and overhead per plan of ``experiment.run``'s process pool and of ``dgmp
-    sweep``'s Dask ``LocalCluster`` on the same small grid, two workers each, interleaved in one
-    run (``--n``: cases, default 6).
+    Plans per second and overhead per plan of the executor of ``dgmp experiment`` and ``dgmp
+    sweep`` in this process and on a Dask ``LocalCluster`` of two workers, on the same small
+    grid, interleaved in one run (``--n``: cases, default 6).
 
 sugar
     The reference grain judge (every grain simulated) and the fast judge on the first committed
@@ -348,23 +348,19 @@ def bench_judge(n: int | None = None, seed: int = 0) -> dict:
 
 
 def bench_sweep(n: int | None = None, seed: int = 0) -> dict:
-    """The executors side by side on the same small grid: ``experiment.run``'s process pool
-    against ``dgmp sweep``'s embedded Dask ``LocalCluster``, two workers each, pool first, then
-    the cluster, then both again (the figures of the second round are reported beside the first).
+    """The executor of ``dgmp experiment`` and ``dgmp sweep`` (:func:`dgmp.study.executor.execute`)
+    on the same small grid: in this process (one worker), then on an embedded Dask
+    ``LocalCluster`` of two workers, then both again.
 
     The grid: the first ``n`` committed sugar cases (default 6) x the mean trajectory and RRT with
-    800 samples, seed ``seed``, no feasibility search. Per executor: wall seconds, plans per
-    second, and the overhead per plan: wall time minus the plans' own seconds (planning and
-    judging, from the sweep's rows) spread over the two workers (and, for the sweep, the one
-    learning of its model), divided by the plans. The cluster's start-up is timed apart. A sweep
-    task builds its planning problem and PyBullet world for one method, a pool task for all the
-    methods of its case.
+    800 samples, seed ``seed``, no feasibility search, one model learned beforehand. Per run: wall
+    seconds, plans per second, and the overhead per plan: wall time minus the plans' own seconds
+    (planning and judging, from the rows) spread over the workers, divided by the plans. The
+    cluster's start-up is timed apart.
     """
-    import tempfile
-
     from dgmp.learning import demos as demos_mod
     from dgmp.learning import model as model_mod
-    from dgmp.study import experiment, sweep
+    from dgmp.study import executor
     from dgmp.world import tasks
 
     n = 6 if n is None else int(n)
@@ -372,42 +368,36 @@ def bench_sweep(n: int | None = None, seed: int = 0) -> dict:
         raise ValueError(f"--n: expected a positive number of cases, got {n}")
     folder = Path(__file__).resolve().parents[2] / "data" / "demos" / "sugar"
     ds = demos_mod.load_demonstrations(folder)
-    cases = tasks.read_cases(folder.parents[1] / "cases" / "sugar.json")[:n]
-    start = time.perf_counter()
+    case_sets = {"sugar": tasks.read_cases(folder.parents[1] / "cases" / "sugar.json")[:n]}
     m = model_mod.learn(ds)
-    learn = time.perf_counter() - start      # the sweep learns its model once more, inside
     methods, budget, workers = ("mean", "rrt"), 800, 2
-    plans = len(cases) * len(methods)
-    out = {"benchmark": "sweep", "cases": len(cases), "plans": plans, "workers": workers,
-           "rounds": {}}
-    work = None
+    grid = executor.grid(case_sets, methods, [seed], [budget], feasibility=False)
+    settings = {"judge": "fast", "feasibility_samples": 0,
+                "converge_window": executor.CONVERGE_WINDOW, "engine": "fast"}
+    plans = len(grid)
+    out = {"benchmark": "sweep", "cases": n, "plans": plans, "workers": workers, "rounds": {}}
+
+    def timed(**where):
+        start = time.perf_counter()
+        rows = executor.execute(grid, case_sets, lambda _key: (m, ds), settings,
+                                progress=False, **where)
+        wall = time.perf_counter() - start
+        work = sum(r["task_seconds"] for r in rows.values()) / where.get("workers", workers)
+        return {"wall_seconds": wall, "plans_per_second": plans / wall,
+                "plan_seconds_per_worker": work,
+                "overhead_per_plan_seconds": max(wall - work, 0.0) / plans}
+
     for round_ in (1, 2):
-        figures = {}
+        figures = {"this_process": timed(workers=1)}
         start = time.perf_counter()
-        experiment.run(cases, m, methods=methods, samples=budget, seed=seed, jobs=workers,
-                       progress=False, feasibility_samples=0, demos=ds)
-        pool = time.perf_counter() - start
-        start = time.perf_counter()
-        client = sweep.open_client(workers=workers)
+        client = executor.open_client(workers=workers)
         started = time.perf_counter() - start
         try:
-            with tempfile.TemporaryDirectory() as tmp:
-                start = time.perf_counter()
-                df = sweep.sweep({"sugar": cases}, ds, methods, [seed], Path(tmp) / "sw",
-                                 budgets=(budget,), feasibility_samples=0, client=client,
-                                 progress=False, log=None)
-                cluster = time.perf_counter() - start
+            figures["dask_local_cluster"] = timed(client=client)
         finally:
-            sweep.close_client(client)
-        work = float(df["task_seconds"].sum()) / workers
-        for name, wall, extra in (("process_pool", pool, 0.0),
-                                  ("dask_local_cluster", cluster, learn)):
-            figures[name] = {"wall_seconds": wall, "plans_per_second": plans / wall,
-                             "overhead_per_plan_seconds": max(wall - extra - work, 0.0) / plans}
+            executor.close_client(client)
         figures["dask_local_cluster"]["startup_seconds"] = started
         out["rounds"][str(round_)] = figures
-    out["plan_seconds_per_worker"] = work
-    out["learn_seconds"] = learn
     out["python"] = platform.python_version()
     return out
 

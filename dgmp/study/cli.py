@@ -28,7 +28,8 @@ work starts). Nothing is written to ``--out`` unless the command succeeded, and 
 written atomically. Warnings (e.g. a repeated demonstration) are stderr lines
 ``dgmp COMMAND: warning: ...``. After SIGINT (Ctrl-C) or SIGTERM a command stops its worker
 processes, writes nothing to ``--out`` and exits 130 or 143 with one line on stderr
-(``experiment`` keeps its finished cases in the journal ``--out``.journal, which ``--resume``
+(``experiment`` keeps its finished plans in the journal folder ``--out``.journal, which
+``--resume`` continues; ``sweep`` keeps them in ``--out``/tasks, which the same command
 continues).
 """
 
@@ -484,10 +485,14 @@ def _experiment(args) -> int:
                             journal=journal, resume=args.resume, engine=args.engine)
     except BaseException as exc:
         stop = _interruption(exc)
-        if stop is not None and journal.exists():
-            kept = len(experiment.read_journal(journal)[1])
+        if stop is not None and journal.is_dir():
+            try:
+                kept = len(experiment.read_journal(journal)[1])
+            except ValueError:                 # stopped before its header was written
+                kept = 0
             raise Interrupted(stop.signum, f"{args.out} not written; {kept} of {len(cases)} "
-                              f"cases kept in {journal} (--resume continues)") from exc
+                              f"cases finished, their plans kept in {journal} (--resume "
+                              f"continues)") from exc
         raise
     errors = df["status"].str.startswith("error")
     if errors.all():
@@ -495,7 +500,7 @@ def _experiment(args) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     experiment.write_results(df, args.out)
-    journal.unlink(missing_ok=True)
+    experiment.remove_journal(journal)
     summary = experiment.summarize(df)
     print(f"wrote {args.out}: {len(cases)} cases x {len(args.methods)} methods in "
           f"{time.perf_counter() - start:.1f} s ({int(errors.sum())} rows with errors)",
@@ -662,17 +667,21 @@ def build_parser() -> argparse.ArgumentParser:
                        "repository). Each (case, method) is seeded from --seed and the "
                        "checksums of the case id and the method name (experiment.case_seed), so "
                        "a row does not depend on --jobs or the order of the cases, and renaming "
-                       "a case changes its plan. Finished cases are kept in OUT.journal as the "
-                       "run goes; after an interruption --resume runs only the others, giving "
-                       "the RESULTS.csv of an uninterrupted run. The journal is removed when "
-                       "RESULTS.csv is written.")
+                       "a case changes its plan. It is the small case of 'dgmp sweep': one task per "
+                       "(case, method) and one feasibility search per case, run in this process "
+                       "(--jobs 1) or on an embedded Dask LocalCluster of --jobs processes. "
+                       "Finished tasks are kept in the folder OUT.journal as the run goes; after "
+                       "an interruption --resume runs only the others, giving the RESULTS.csv of "
+                       "an uninterrupted run. The journal is removed when RESULTS.csv is "
+                       "written.")
     p.add_argument("--task", choices=("sugar",), default="sugar")
     p.add_argument("--cases", type=Path, required=True, help="case-set JSON file")
     p.add_argument("--out", type=Path, required=True, help="results CSV to write")
     p.add_argument("--methods", nargs="+", choices=methods, default=["mcrrm", "mean", "rrt"])
     p.add_argument("--samples", type=COUNT, default=100_000,
                    help="sample budget (default 100000)")
-    p.add_argument("--jobs", type=COUNT, default=2, help="worker processes (default 2)")
+    p.add_argument("--jobs", type=COUNT, default=2,
+                   help="worker processes (default 2; 1 runs in this process)")
     p.add_argument("--seed", type=NATURAL, default=0)
     _add_run_args(p)
     p.add_argument("--engine", choices=ENGINE_CHOICES, default="fast",
@@ -703,7 +712,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a grid of cases x methods x seeds x settings on Dask",
                        description="Plan and judge every (case set, case, method, seed, setting) "
                        "of the grid on a dask.distributed cluster: an embedded LocalCluster of "
-                       "--workers single-threaded processes (default one per core), or the "
+                       "--workers single-threaded processes (default one per core; 1 runs the tasks "
+                       "in this process), or the "
                        "cluster whose scheduler is at --scheduler (start one with 'dask "
                        "scheduler', then 'dask worker ADDRESS' on each machine, in the "
                        "environment of environment.lock). Each finished task's row is written to "

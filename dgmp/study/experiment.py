@@ -3,110 +3,59 @@
 The paper's sugar experiment (Sec. 4): 27 test cases, each planned by DGMP (MC-RRM), by the
 mean time-aligned trajectory and by RRT, every plan executed and judged; success rates are
 reported over the feasible cases.  :func:`run` does that for any case set
-(:func:`dgmp.world.tasks.read_cases`) and any learned model:
+(:func:`dgmp.world.tasks.read_cases`) and any learned model, as the small case of a sweep: the
+tasks of :mod:`dgmp.study.executor` of one seed and one sample budget,
 
-* per case, once: :func:`dgmp.judging.evaluate.feasibility` (planner-independent), the fast checker,
-  the PyBullet world and the planning problem (:func:`dgmp.planning.build_problem`: the
-  guiding path of that scene);
-* per (case, method): plan (:func:`dgmp.planning.plan_problem`), time it
+* per case: :func:`dgmp.judging.evaluate.feasibility` (planner-independent), one task;
+* per (case, method): build the planning problem (:func:`dgmp.planning.build_problem`: the
+  guiding path of that scene), plan (:func:`dgmp.planning.plan_problem`), time it
   (:func:`dgmp.planning.timed_trajectory`), execute and judge it
   (:func:`dgmp.judging.evaluate.evaluate`: contacts, the plan's own scoop, the sugar grains).
 
 Every random choice is seeded from the base seed and the (case id, method) pair
-(:func:`case_seed`), so a row does not depend on which worker ran it or in what order: the
-table is the same for any ``jobs`` (up to the wall-clock column ``plan_seconds``).  Cases run
-in parallel in worker processes started with ``forkserver`` (``spawn`` where that is not
-available), never ``fork`` (PyBullet and BLAS threads do not survive it), each with
-single-threaded BLAS and numba.  Any exception inside a case becomes that row's ``status``
-(``"error: ..."``; ``"infeasible: ..."`` for a start or goal in collision), never a crash of the
-run; an interruption (``KeyboardInterrupt``, also when it surfaces as another exception chained
-to it) stops the run: the workers, which ignore SIGINT, are terminated, so no worker, forkserver
-or resource tracker outlives it.
+(:func:`case_seed`), so the table is the same for any ``jobs`` (up to the wall-clock column
+``plan_seconds``) and equals the rows of ``dgmp sweep`` of that seed.  With ``jobs`` > 1 the
+tasks run on an embedded Dask ``LocalCluster`` of single-threaded worker processes; any
+exception inside a task becomes its row's ``status``; an interruption stops the run and closes
+the cluster.
 
-With a ``journal`` (:func:`journal_path`, e.g. ``RESULTS.csv.journal``) every finished case's
-rows are appended to it as JSON lines, flushed, as they arrive; ``resume=True`` reads them back
-and runs only the other cases, so an interrupted run resumed gives the table of an
-uninterrupted one (the settings and the case set are recorded in the journal's first line and
-must match).
+With a ``journal`` (:func:`journal_path`, e.g. ``RESULTS.csv.journal``: a folder of the executor)
+every finished task's row is written to it as it arrives; ``resume=True`` runs only the tasks
+without one, so an interrupted run resumed gives the table of an uninterrupted one (the settings,
+the cases and the model are recorded in its ``SWEEP.json`` and must match).
 
-Columns (``RESULTS.csv``, DESIGN.md): ``case, method, feasible, success, spilled_fraction,
-delivered_fraction, min_clearance_m, collided, cost, plan_seconds, samples, status``;
-``status`` is ``"success"``, the reason of a failure (``"collision: jar"``, ``"no_scoop"``,
-``"spilled"``, ``"not_delivered"``: :data:`dgmp.judging.evaluate.STATUSES`), ``"no_solution"`` (the
-planner ran out of samples), ``"infeasible: <what>"`` (the start or the goal is in collision,
-naming what it touches) or ``"error: <what>"``.
+Columns (``RESULTS.csv``, DESIGN.md): :data:`COLUMNS`, ``case, method, feasible, success,
+spilled_fraction, delivered_fraction, min_clearance_m, collided, cost, plan_seconds, samples,
+status`` (:mod:`dgmp.study.executor` lists the statuses).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
-import os
-import signal
 import time
-import zlib
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from dgmp import check_engine, planning
+from dgmp import check_engine
 from dgmp.files import atomic_write_text
 from dgmp.judging import evaluate as ev
 from dgmp.learning import model as model_mod
 from dgmp.planning import methods as registry
-from dgmp.planning import load_plan, plan_path, save_plan
-from dgmp.problem import EndpointCollision
+from dgmp.planning import load_plan, plan_path
+from dgmp.study import executor
+from dgmp.study.executor import (COLUMNS, CONVERGE_WINDOW, METHODS, case_feasibility, case_seed,
+                                 run_case)
 from dgmp.study.report import PAPER_SUCCESS, format_rate, intervals_overlap, wilson_interval
-from dgmp.world.collision import Checker
 
 __all__ = ["COLUMNS", "METHODS", "CONVERGE_WINDOW", "blocking_spots", "case_seed", "run_case",
            "case_feasibility",
-           "with_feasibility", "journal_path", "read_journal",
+           "with_feasibility", "journal_path", "read_journal", "remove_journal",
            "run", "write_results", "read_results", "summarize", "wilson_interval", "format_rate",
            "PAPER_SUCCESS", "METHOD_LABELS", "VARIANT_NOTE", "paper_table", "side_by_side",
            "run_with_variant", "method_figures"]
-
-COLUMNS = ("case", "method", "feasible", "success", "spilled_fraction", "delivered_fraction",
-           "min_clearance_m", "collided", "cost", "plan_seconds", "samples", "status")
-"""The columns of ``RESULTS.csv``, in order (DESIGN.md)."""
-METHODS = ("mcrrm", "mean", "rrt")
-"""Methods compared by default: DGMP, the mean time-aligned trajectory, RRT (Sec. 4)."""
-CONVERGE_WINDOW = planning.CONVERGE_WINDOW
-"""Default early stop of the anytime roadmap planners (MC-RRM, PRM) in an experiment: the
-stopping rule of :mod:`dgmp.planning` (stop when the best cost fell by at most
-``planning.CONVERGE_RTOL`` over this many samples); the budget stays the paper's 100,000
-samples.  ``None`` runs every plan to the full budget (the paper's protocol)."""
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "BLIS_NUM_THREADS", "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")
-"""Thread counts set to 1 in worker processes: BLAS, and numba's (the compiled edge costs)."""
-
-
-def case_seed(seed: int, case_id: str, method: str) -> int:
-    """The seed of one (case, method): a function of the base seed and the names only.
-
-    The seed is ``SeedSequence([seed, crc32(case_id), crc32(method)])``'s first word: the
-    same row gets the same seed whichever worker runs it and in whatever order, and renaming
-    a case (or a method) changes its seed, hence its plan.
-
-    Parameters
-    ----------
-    seed : int
-        Base seed of the run.
-    case_id : str
-    method : str
-        A method name, or ``"feasibility"`` for the case's feasibility search.
-
-    Returns
-    -------
-    int
-        In [0, 2**32).
-    """
-    key = [int(seed), zlib.crc32(str(case_id).encode()), zlib.crc32(method.encode())]
-    return int(np.random.SeedSequence(key).generate_state(1)[0])
 
 
 def blocking_spots(model, demos, presets=("jar", "canister")) -> dict[str, tuple[float, float]]:
@@ -144,249 +93,8 @@ def blocking_spots(model, demos, presets=("jar", "canister")) -> dict[str, tuple
     return out
 
 
-def _row(case_id: str, method: str, feasible) -> dict:
-    return {"case": case_id, "method": method, "feasible": feasible, "success": False,
-            "spilled_fraction": math.nan, "delivered_fraction": math.nan,
-            "min_clearance_m": math.nan, "collided": None,
-            "cost": math.nan, "plan_seconds": math.nan, "samples": 0, "status": ""}
-
-
-def _error(exc: BaseException) -> str:
-    _reraise_interruption(exc)
-    text = " ".join(str(exc).split())
-    if isinstance(exc, EndpointCollision):     # the case, not the method, is at fault
-        return f"infeasible: {text}"[:300]
-    return f"error: {type(exc).__name__}: {text}"[:300]
-
-
-def _reraise_interruption(exc: BaseException) -> None:
-    """Raise the ``KeyboardInterrupt`` behind ``exc``, if any: an interruption that arrived
-    inside compiled code can surface as another exception (numba's ``SystemError ... returned a
-    result with an exception set``) chained to it, and must stop the run, not become a row."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        if isinstance(exc, KeyboardInterrupt):
-            raise exc
-        exc = exc.__cause__ or exc.__context__
-
-
-def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000,
-             seed: int = 0, judge: str = "fast",
-             feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
-             converge_window: int | None = CONVERGE_WINDOW,
-             plans_dir=None, demos=None,
-             seconds: float | None = None, rrt_via=None, engine: str = "fast",
-             options: dict | None = None) -> list[dict]:
-    """All methods on one case; exceptions become the rows' status.
-
-    Parameters
-    ----------
-    case_id : str
-    scene : Scene
-    model : dgmp.learning.model.TaskModel
-    methods : sequence of str
-        Methods of :data:`dgmp.planning.METHODS`.
-    samples : int
-        Sample budget of the sampling planners.
-    seed : int
-        Base seed (see :func:`case_seed`).
-    judge : str
-        The grain simulation of every execution (:data:`dgmp.judging.evaluate.JUDGES`).
-    feasibility_samples : int
-        Budget of each feasibility search segment (0 skips the check: ``feasible`` is then
-        unknown).
-    converge_window : int or None
-        Early stop of MC-RRM and PRM (:data:`CONVERGE_WINDOW`).
-    plans_dir : str or Path, optional
-        Save every solved plan there as ``<case>-<method>.npz`` (:func:`dgmp.planning.save_plan`).
-    rrt_via : tuple of int, optional
-        Key slots RRT and RRT-Connect (``planning.VIA_METHODS``) pass through (``via``);
-        default :func:`dgmp.judging.evaluate.key_slots` of ``demos`` when they are given, else none
-        (start to goal).
-    demos : sequence of Demonstration, optional
-        The demonstrations the model was learned from; method ``"dmp"``
-        (:func:`dgmp.planning.dmp.plan_dmp`) needs them.
-    seconds : float, optional
-        Wall-clock budget of each sampling planner per case (MC-RRM, PRM, RRT and the
-        ``ompl-*`` planners of :mod:`dgmp.planning.peers`: ``planning.plan_problem``'s ``seconds``);
-        default none, and ``peers.OMPLOptions.seconds`` for the ``ompl-*`` planners.
-    engine : str
-        ``"fast"`` or ``"reference"``: the engine of the cost metric, the guiding path and the
-        collision checkers of the planning problem and of the feasibility search
-        (:func:`dgmp.planning.build_problem`).
-    options : dict, optional
-        Further options of every sampling planner (``planning.plan_problem``'s ``**options``,
-        e.g. ``{"d_max": 0.1}`` for MC-RRM), after the ones above.
-
-    Returns
-    -------
-    list of dict
-        One row per method, keys :data:`COLUMNS`.
-    """
-    feasible = None
-    try:
-        if feasibility_samples:
-            feasible = case_feasibility(case_id, scene, seed, feasibility_samples, engine)
-    except Exception as exc:  # the rows say so; the run goes on
-        rows = [_row(case_id, m, None) for m in methods]
-        for r in rows:
-            r["status"] = _error(exc)
-        return rows
-    rows = [_row(case_id, m, feasible) for m in methods]
-    world = None
-    try:
-        from dgmp.world import sim
-
-        checker = Checker(scene, model.tool, engine=engine)
-        problem = planning.build_problem(model, scene, checker, engine=engine)
-        world = sim.World(scene, model.tool)
-    except Exception as exc:
-        for r in rows:
-            r["status"] = _error(exc)
-        if world is not None:
-            world.close()
-        return rows
-    try:
-        for row, method in zip(rows, methods):
-            s = case_seed(seed, case_id, method)
-            try:
-                planner = ({"converge_window": converge_window}
-                           if method in planning.ROADMAP_METHODS else {})
-                entry = registry.get(method)
-                if entry.kind == "demos":  # a peer LfD method (DMP), not a sampling planner
-                    plan = entry.resolve_planner()(model, scene, demos, problem=problem)
-                else:
-                    if seconds is not None:  # a wall-clock budget (chapter 8)
-                        planner["seconds"] = seconds
-                    if method in planning.VIA_METHODS:
-                        via = (ev.key_slots(model, demos) if rrt_via is None and demos
-                               else tuple(rrt_via or ()))
-                        if via:
-                            planner["via"] = via
-                    planner.update(options or {})
-                    plan = planning.plan_problem(problem, method, samples=samples, seed=s,
-                                                 **planner)
-                row.update(cost=float(plan.cost), plan_seconds=float(plan.seconds),
-                           samples=int(plan.samples))
-                if not plan.solved:
-                    row["status"] = "no_solution"
-                    continue
-                t, q = planning.timed_trajectory(plan, model.dt, tool=model.tool)
-                result = ev.evaluate(scene, t, q, tool=model.tool, judge=judge, world=world)
-                if plans_dir is not None:
-                    save_plan(plan_path(plans_dir, case_id, method), plan, t, q,
-                              result["fill_time"])
-                row.update(success=bool(result["success"]),
-                           spilled_fraction=result["spilled_fraction"],
-                           delivered_fraction=result["delivered_fraction"],
-                           min_clearance_m=result["min_clearance_m"],
-                           collided=bool(result["collided"]), status=result["status"])
-            except Exception as exc:
-                row["status"] = _error(exc)
-    finally:
-        world.close()
-    return rows
-
-
-def case_feasibility(case_id: str, scene, seed: int, samples: int = ev.FEASIBILITY_SAMPLES,
-                     engine: str = "fast") -> bool:
-    """Whether a case is feasible (:func:`dgmp.judging.evaluate.feasibility`), searched with the
-    case's seed (``case_seed(seed, case_id, "feasibility")``) and the engine's spoon checker."""
-    checker = None if engine == "fast" else Checker(scene, "spoon", engine=engine)
-    feasible, _ = ev.feasibility(scene, samples=samples,
-                                 seed=case_seed(seed, case_id, "feasibility"), checker=checker)
-    return feasible
-
-
 # ---------------------------------------------------------------------------
-# Parallel runs.
-
-_WORKER_MODEL = None
-
-
-def _init_worker(model) -> None:
-    global _WORKER_MODEL
-    _WORKER_MODEL = model
-    # Ctrl-C reaches the whole process group: the parent alone decides, and terminates us.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _worker_terminated)
-
-
-def _worker_terminated(signum, frame):
-    """SIGTERM from the parent (:func:`_stop_pool`): release the named semaphores this worker
-    made (numba's threading layer makes one) as a normal exit would, then exit at once. Else
-    the resource tracker has to unlink them, and warns of leaked semaphores."""
-    from multiprocessing import util
-
-    util._run_finalizers(0)
-    os._exit(128 + signum)
-
-
-def _worker(case_id, scene, *args):
-    return run_case(case_id, scene, _WORKER_MODEL, *args)
-
-
-@contextmanager
-def _single_threaded_workers():
-    """Set the BLAS and numba thread variables to 1 while a pool of worker processes runs (its
-    workers, started on demand, inherit them): the workers already share the cores."""
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-@contextmanager
-def _worker_pool(jobs: int, model):
-    """A pool of ``jobs`` worker processes holding ``model``, each with one BLAS and one numba
-    thread. Workers start at the first submissions (and a forkserver keeps the environment it
-    started with), so the thread variables stay set while the pool runs.
-
-    On an exception (an interruption) the queued cases are cancelled and the workers
-    terminated instead of waited for (:func:`_stop_pool`)."""
-    with _single_threaded_workers():
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                   initializer=_init_worker, initargs=(model,))
-        try:
-            yield pool
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        pool.shutdown(wait=True)
-
-
-def _stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
-    """Cancel a pool's queued work and end its workers now: SIGTERM, then SIGKILL after
-    ``grace`` seconds. The forkserver and the resource tracker end once no worker holds their
-    pipes and this process has exited (or at the forkserver's next stop)."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    manager = getattr(pool, "_executor_manager_thread", None)
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        if proc.is_alive():
-            proc.terminate()
-    for proc in procs:
-        proc.join(grace)
-        if proc.is_alive():
-            proc.kill()
-            proc.join()
-    if manager is not None:     # it holds the queues; once it ends they can be freed
-        manager.join(grace)
-
-
-def _context():
-    import multiprocessing as mp
-
-    methods = mp.get_all_start_methods()
-    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-
+# Running a case set.
 
 def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jobs: int = 2,
         progress: bool = True, judge: str = "fast",
@@ -396,6 +104,10 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         seconds: float | None = None, rrt_via=None, journal=None,
         resume: bool = False, engine: str = "fast") -> pd.DataFrame:
     """Run every case for each method; one row per (case, method).
+
+    The tasks of :mod:`dgmp.study.executor` (one per case and method, and one feasibility search
+    per case) of one seed and one sample budget, run by :func:`dgmp.study.executor.execute`: a
+    sweep of one setting, given a model.
 
     Parameters
     ----------
@@ -410,9 +122,9 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     seed : int
         Base seed; rows are seeded per (case, method) by :func:`case_seed`.
     jobs : int
-        Worker processes (1 runs in this process).
+        Worker processes of an embedded Dask ``LocalCluster`` (1 runs in this process).
     progress : bool
-        Show a tqdm progress bar (on stderr), one step per case.
+        Show a tqdm progress bar, one step per task.
     judge : str
         The grain simulation of every execution (:data:`dgmp.judging.evaluate.JUDGES`).
     feasibility_samples : int
@@ -429,10 +141,11 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         Key slots RRT and RRT-Connect pass through; default :func:`dgmp.judging.evaluate.key_slots`
         of ``demos`` when given (see :func:`run_case`).
     journal : str or Path, optional
-        Append every finished case's rows to this file as they arrive (JSON lines, flushed;
-        :func:`journal_path`). It is kept after the run: delete it once the table is saved.
+        A folder (:func:`journal_path`) that receives every finished task's row as it arrives
+        (the executor's ``SWEEP.json`` and ``tasks/``). It is kept after the run: delete it once
+        the table is saved.
     resume : bool
-        Take the finished cases from an existing ``journal`` and run only the others. Without
+        Take the finished tasks from an existing ``journal`` and run only the others. Without
         it an existing journal is an error.
     engine : str
         ``"fast"`` (default) or ``"reference"`` (:func:`run_case`); recorded in the journal's
@@ -451,10 +164,8 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         ``journal`` without ``resume``, or one written by a run with other settings, cases or
         model.
     KeyboardInterrupt
-        When interrupted; the workers are stopped, the journal keeps the finished cases.
+        When interrupted; the workers are stopped, the journal keeps the finished tasks.
     """
-    from tqdm.auto import tqdm
-
     methods = tuple(methods)
     cases = list(cases)
     if not cases:
@@ -467,6 +178,8 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     bad = [m for m in methods if m not in registry.NAMES]
     if bad:
         raise ValueError(f"methods: expected names from {list(registry.NAMES)}, got {bad}")
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"methods: each method once, got {list(methods)}")
     needs = [m for m in methods if registry.get(m).kind == "demos"]
     if needs and demos is None:
         raise ValueError(f"demos: method {needs[0]!r} needs the demonstrations the model was "
@@ -478,101 +191,80 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
     if judge not in ev.JUDGES:
         raise ValueError(f"judge: expected one of {list(ev.JUDGES)}, got {judge!r}")
     check_engine(engine)
-    args = (methods, int(samples), int(seed), str(judge), int(feasibility_samples),
-            None if not converge_window else int(converge_window),
-            None if plans_dir is None else str(plans_dir),
-            None if demos is None else list(demos),
-            None if seconds is None else float(seconds),
-            None if rrt_via is None else tuple(int(v) for v in rrt_via), engine)
-    done: dict[str, list[dict]] = {}
-    log = None
+    case_sets = {CASE_SET: cases}
+    tasks = executor.grid(case_sets, methods, [int(seed)], [int(samples)],
+                          feasibility=bool(feasibility_samples))
+    settings = {"judge": str(judge), "feasibility_samples": int(feasibility_samples),
+                "converge_window": None if not converge_window else int(converge_window),
+                "engine": engine, "seconds": None if seconds is None else float(seconds),
+                "rrt_via": None if rrt_via is None else tuple(int(v) for v in rrt_via)}
     if journal is not None:
-        header = _journal_header(cases, model, args)
         journal = Path(journal)
         if journal.exists() and not resume:
             raise ValueError(f"journal: {journal} exists (an interrupted run); pass --resume "
                              f"(resume=True) to continue it, or delete it")
-        if journal.exists():
-            done = _resume_from(journal, header)
-        # Written anew: the header of this run, then the finished cases (a line cut short by
-        # a kill, or a case with only some of its rows, is dropped).
-        atomic_write_text(journal, "".join(
-            [json.dumps(header, sort_keys=True) + "\n"]
-            + [_json_line(r) for rows in done.values() for r in rows]))
-        log = open(journal, "a")
+        header = executor.folder_header(case_sets, _journal_settings(settings, methods, samples,
+                                                                     seed, demos),
+                                        {"model": _model_digest(model)})
+        executor.check_header(journal, header, name="journal", remedy="delete it")
     if plans_dir is not None:
         Path(plans_dir).mkdir(parents=True, exist_ok=True)
-    todo = [(cid, sc) for cid, sc in cases if cid not in done]
-
-    def finished(cid, rows):
-        done[cid] = rows
-        if log is not None:
-            log.write("".join(_json_line(r) for r in rows))
-            log.flush()
-            os.fsync(log.fileno())
-        bar.update()
-
-    bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case",
-               desc="experiment", disable=not progress)
-    try:
-        if jobs == 1 or len(todo) <= 1:
-            for cid, sc in todo:
-                finished(cid, run_case(cid, sc, model, *args))
-        else:
-            with _worker_pool(min(int(jobs), len(todo)), model) as pool:
-                futures = {pool.submit(_worker, cid, sc, *args): cid for cid, sc in todo}
-                for fut in as_completed(futures):
-                    cid = futures[fut]
-                    try:
-                        rows = fut.result()
-                    except Exception as exc:       # a worker died: that case's rows say so
-                        rows = [_row(cid, m, None) for m in methods]
-                        for r in rows:
-                            r["status"] = _error(exc)
-                    finished(cid, rows)
-    finally:
-        bar.close()
-        if log is not None:
-            log.close()
-    return _frame([r for cid in ids for r in done[cid]])
+    bundle = (model, None if demos is None else list(demos))
+    done = executor.execute(tasks, case_sets, lambda _key: bundle,
+                            dict(settings, plans_dir=None if plans_dir is None else str(plans_dir)),
+                            journal, workers=int(jobs), progress=progress, desc="experiment")
+    rows = executor.merge([done[t.key] for t in tasks])
+    return rows[list(COLUMNS)].reset_index(drop=True)
 
 
-def journal_path(out) -> Path:
-    """The journal of a results file: ``RESULTS.csv`` -> ``RESULTS.csv.journal`` beside it."""
-    out = Path(out)
-    return out.with_name(out.name + ".journal")
+CASE_SET = "cases"
+"""The case-set name of an experiment's tasks (it runs one set)."""
 
 
-def _json_line(row: dict) -> str:
-    """One journal line (numpy scalars as Python ones; NaN as JSON's NaN)."""
-    return json.dumps(row, default=lambda v: v.item() if hasattr(v, "item") else str(v)) + "\n"
+def _journal_settings(settings: dict, methods, samples, seed, demos) -> dict:
+    """What a journal's rows depend on (JSON values): the run's settings and its grid."""
+    return {**settings, "rrt_via": None if settings["rrt_via"] is None else list(settings["rrt_via"]),
+            "methods": list(methods), "samples": int(samples), "seed": int(seed),
+            "demos": None if demos is None else len(demos)}
 
 
-def _journal_header(cases, model, args) -> dict:
-    """What a journal's rows depend on: the run's settings, each case's scene, the model."""
-    from dgmp.world.scene import to_json
-
-    methods, samples, seed, judge, feas, window, _plans, demos, seconds, via, engine = args
+def _model_digest(model) -> str:
     digest = hashlib.sha256()
     for a in (model.mean, *model.cov, *model.weight):
         digest.update(np.ascontiguousarray(a, float).tobytes())
     digest.update(repr((model.tool, tuple(model.landmarks), float(model.dt))).encode())
-    return {"dgmp_journal": 1,
-            "settings": {"methods": list(methods), "samples": samples, "seed": seed,
-                         "judge": judge, "feasibility_samples": feas,
-                         "converge_window": window,
-                         "demos": None if demos is None else len(demos), "seconds": seconds,
-                         "rrt_via": None if via is None else list(via), "engine": engine},
-            "model": digest.hexdigest()[:16],
-            "cases": {cid: zlib.crc32(json.dumps(to_json(sc), sort_keys=True).encode())
-                      for cid, sc in cases}}
+    return digest.hexdigest()[:16]
+
+
+def journal_path(out) -> Path:
+    """The journal folder of a results file: ``RESULTS.csv`` -> ``RESULTS.csv.journal`` beside
+    it."""
+    out = Path(out)
+    return out.with_name(out.name + ".journal")
+
+
+def remove_journal(path) -> None:
+    """Delete a journal folder of :func:`run` (nothing if there is none).
+
+    Raises
+    ------
+    ValueError
+        When ``path`` is there but is not a journal (it is left alone).
+    """
+    import shutil
+
+    path = Path(path)
+    if not path.exists():
+        return
+    read_journal(path)
+    shutil.rmtree(path)
 
 
 def read_journal(path) -> tuple[dict, dict[str, list[dict]]]:
     """The header and the finished cases of a journal written by :func:`run`.
 
-    A case counts as finished when all its methods' rows are there; a last line cut short
-    (the run was killed while writing it) is ignored.
+    A case counts as finished when the rows of all its methods (and its feasibility search, if
+    the run had one) are there.
 
     Parameters
     ----------
@@ -581,70 +273,35 @@ def read_journal(path) -> tuple[dict, dict[str, list[dict]]]:
     Returns
     -------
     header : dict
-        ``settings``, ``model`` (a digest), ``cases`` (id to a checksum of its scene).
+        ``settings``, ``inputs`` (a digest of the model), ``cases`` (id to a checksum of its
+        scene): :func:`dgmp.study.executor.folder_header`.
     cases : dict of str to list of dict
-        Rows (keys :data:`COLUMNS`) by case id, in the journal's order.
+        Rows (keys :data:`COLUMNS`) by case id, in method order.
 
     Raises
     ------
     ValueError
-        Naming the file when it is not a journal.
+        Naming the folder when it is not a journal.
     """
-    path = Path(path)
-    try:
-        lines = path.read_text().split("\n")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the journal ({exc})") from None
-    try:
-        header = json.loads(lines[0])
-        assert isinstance(header, dict) and header.get("dgmp_journal") == 1
-    except (ValueError, AssertionError):
-        raise ValueError(f"{path}: not a journal of dgmp experiment (first line)") from None
-    methods = header["settings"]["methods"]
-    rows: dict[str, list[dict]] = {}
-    for i, line in enumerate(lines[1:-1], start=2):   # the part after the last newline: cut
-        try:
-            row = json.loads(line)
-        except ValueError:
-            raise ValueError(f"{path}: line {i}: not a JSON row") from None
-        rows.setdefault(row["case"], []).append(row)
-    cases = {cid: r for cid, r in rows.items() if [x["method"] for x in r] == methods}
+    header = executor.read_header(path)
+    settings = header["settings"]
+    if "methods" not in settings:
+        raise ValueError(f"{path}: a sweep's folder, not a journal of dgmp experiment")
+    methods = settings["methods"]
+    rows = list(executor.finished_rows(path).values())
+    feasible = {r["case"] for r in rows if r["method"] == executor.FEASIBILITY}
+    by_case: dict[str, dict[str, dict]] = {}
+    for r in rows:
+        if r["method"] != executor.FEASIBILITY:
+            by_case.setdefault(r["case"], {})[r["method"]] = r
+    cases = {}
+    for cid in header["cases"].get(CASE_SET, {}):
+        got = by_case.get(cid, {})
+        if all(m in got for m in methods) and (cid in feasible
+                                               or not settings["feasibility_samples"]):
+            frame = executor.merge([r for r in rows if r["case"] == cid])
+            cases[cid] = frame[list(COLUMNS)].to_dict("records")
     return header, cases
-
-
-_MISSING = object()
-
-
-def _resume_from(journal: Path, header: dict) -> dict[str, list[dict]]:
-    """The finished cases of ``journal``, after checking it belongs to this run."""
-    old, cases = read_journal(journal)
-    for key in ("settings", "model"):
-        if old[key] != header[key]:
-            names = sorted(set(old[key]) | set(header[key])) if key == "settings" else ()
-            diff = ({k: old[key].get(k, "not recorded") for k in names
-                     if old[key].get(k, _MISSING) != header[key].get(k, _MISSING)}
-                    if key == "settings" else "another model")
-            raise ValueError(f"journal: {journal} was written by a run with other {key} "
-                             f"({diff}); rerun with those, or delete it")
-    changed = sorted(cid for cid in cases if header["cases"].get(cid) != old["cases"].get(cid))
-    if changed:
-        raise ValueError(f"journal: {journal}: the cases {changed} differ from those of the "
-                         f"case set now; delete it")
-    return {cid: rows for cid, rows in cases.items() if cid in header["cases"]}
-
-
-def _frame(rows: list[dict]) -> pd.DataFrame:
-    """Rows as a DataFrame with the RESULTS.csv columns and dtypes."""
-    df = pd.DataFrame(rows, columns=list(COLUMNS))
-    for col in ("feasible", "collided"):
-        df[col] = df[col].astype("boolean")            # unknown (an error) stays <NA>
-    df["success"] = df["success"].astype(bool)
-    df["samples"] = df["samples"].astype(np.int64)
-    for col in ("spilled_fraction", "delivered_fraction", "min_clearance_m", "cost",
-                "plan_seconds"):
-        df[col] = df[col].astype(float)
-    df["status"] = df["status"].astype(str)
-    return df
 
 
 def write_results(df: pd.DataFrame, path):
