@@ -120,6 +120,252 @@ def test_only_a_shallow_touch_of_the_bowls_inside_is_allowed():
         assert not allowed([0.0, 0.0, 0.005], label="cup")
 
 
+# --- the contact check's skipped queries -------------------------------------------------------
+
+def assert_same_report(fast, ref):
+    """Field for field, min_clearance bit for bit, the contacts in the same order."""
+    assert fast == ref
+    assert np.float64(fast.min_clearance).tobytes() == np.float64(ref.min_clearance).tobytes()
+    assert list(fast.contacts.items()) == list(ref.contacts.items())
+
+
+def counted_calls(monkeypatch):
+    """A list whose length counts pybullet.getClosestPoints calls from now on."""
+    import pybullet
+
+    calls, query = [], pybullet.getClosestPoints
+    monkeypatch.setattr(pybullet, "getClosestPoints",
+                        lambda *a, **k: calls.append(None) or query(*a, **k))
+    return calls
+
+
+def random_trajectory(rng, keys=6):
+    """Keyframes uniform within the joint limits, half a second apart (radians, seconds)."""
+    q = rng.uniform(robot.LOWER, robot.UPPER, size=(keys, 6))
+    return 0.5 * np.arange(keys), q
+
+
+@pytest.fixture(scope="module")
+def scrape_paths():
+    """From a dip pitched 45 degrees straight down and back up (the tip moved in joint space by
+    the pseudo-inverse): the first such path whose spoon scrapes the bowl's floor (allowed:
+    min_clearance 0) and the first pushed in deeper (a bowl contact), with their reports."""
+    scene = tasks.nominal_scene("sugar")
+    bowl = scene.landmarks["bowl"].position
+    poses = [(bowl + [0.012 * np.cos(h), 0.012 * np.sin(h), 0.022], h, np.radians(45), 0.0)
+             for h in np.radians(np.arange(-40, 50, 10))]
+    targets, ups = zip(*(tasks.spoon_targets(*p) for p in poses))
+    Q, ok, c = tasks.solve_free_ik(Checker(scene), np.array(targets), np.array(ups),
+                                   rng=np.random.default_rng(0), starts=4, iters=150)
+    dip = Q[int(np.nanargmax(np.where(ok, c, np.nan)))]
+    down = np.linalg.pinv(robot.tool_points_jacobian(dip, "spoon")[0, 3:6]) @ [0.0, 0.0, -1.0]
+    found = {}
+    with sim.World(scene) as w:
+        for depth in np.arange(0.020, 0.030, 0.0005):
+            q = interpolate(dip, dip + depth * down, dip, n=20)
+            t = DT * np.arange(len(q))
+            ref = ev._contact_report_exhaustive(w, t, q)
+            kind = ("scrape" if ref.min_clearance == 0.0 and not ref.collided
+                    else "deep" if "bowl" in ref.contacts else None)
+            if kind is not None and kind not in found:
+                found[kind] = (t, q, ref)
+            if len(found) == 2:
+                break
+    assert set(found) == {"scrape", "deep"}
+    return scene, found
+
+
+def test_bounded_contact_check_equals_the_exhaustive_one_on_the_validation_plans(monkeypatch):
+    """On every committed validation plan contact_report is _contact_report_exhaustive's report,
+    from under a twentieth of its PyBullet queries."""
+    from dgmp.judging import sugar
+
+    runs = sugar.validation_plans()
+    assert len(runs) >= 10
+    calls = counted_calls(monkeypatch)
+    made = {"bounded": 0, "exhaustive": 0}
+    for run in runs:
+        with sim.World(run["scene"], "spoon") as w:
+            start = len(calls)
+            ref = ev._contact_report_exhaustive(w, run["t"], run["q"])
+            made["exhaustive"] += len(calls) - start
+            start = len(calls)
+            fast = ev.contact_report(w, run["t"], run["q"])
+            made["bounded"] += len(calls) - start
+        assert_same_report(fast, ref)
+    assert made["bounded"] < made["exhaustive"] / 20, made
+
+
+def test_bounded_contact_check_equals_the_exhaustive_one_through_contacts(carry, scrape_paths,
+                                                                         monkeypatch):
+    """Through the jar, through a ball, scraping the bowl's floor (an allowed contact, clearance
+    0) and pushing into it, with the default and a coarser step and cap: the same reports; with
+    bounds raised by 1 cm (unsound) the jar carry's report differs."""
+    t, q = carry
+    scene, found = scrape_paths
+    cases = [(pf.jar_scene(), t, q), (tasks.nominal_scene("sugar"), t, q)]
+    path = q[0] + np.linspace(0, 1, 60)[:, None] * (q[-1] - q[0])
+    ball = Obstacle("sphere", Pose(robot.tool_points(path[30], "spoon")[0, 1]), {"radius": 0.02},
+                    "ball")
+    cases.append((tasks.nominal_scene("sugar").with_obstacles(ball), DT * np.arange(60), path))
+    cases += [(scene, ft, fq) for ft, fq, _ in found.values()]
+    kinds = set()
+    for sc, ti, qi in cases:
+        with sim.World(sc) as w:
+            for step, cap in ((ev.CHECK_STEP, ev.CLEARANCE_CAP), (0.05, 0.05)):
+                ref = ev._contact_report_exhaustive(w, ti, qi, step=step, cap=cap)
+                fast = ev.contact_report(w, ti, qi, step=step, cap=cap)
+                assert_same_report(fast, ref)
+                kinds.add(ref.collided)
+    assert kinds == {True, False}
+    monkeypatch.setattr(ev, "_BOUND_TOL", -0.01)
+    with sim.World(pf.jar_scene()) as w:
+        assert ev.contact_report(w, t, q) != ev._contact_report_exhaustive(w, t, q)
+
+
+def test_bounded_contact_check_equals_the_exhaustive_one_for_the_towel():
+    """The wiping task (towel, allowed on the table): the cleaning demonstrations with and
+    without a bowl across the wipe give the same reports."""
+    from dgmp.learning import demos
+    from dgmp.world.scene import Scene
+
+    table = tasks.nominal_scene("cleaning").table
+    collided = []
+    for d in demos.load_demonstrations(DEMOS.parent / "cleaning")[:2]:
+        bowl = tasks.obstacle("bowl", d.landmarks["table"].position[:2] + [0.0, 0.03])
+        for obstacles in ((), (bowl,)):
+            with sim.World(Scene("cleaning", dict(d.landmarks), obstacles, table), "towel") as w:
+                ref = ev._contact_report_exhaustive(w, d.t, d.q)
+                assert_same_report(ev.contact_report(w, d.t, d.q), ref)
+                collided.append(ref.collided)
+    assert any(collided) and not all(collided)
+
+
+def test_bounded_contact_check_equals_the_exhaustive_one_on_random_trajectories(tmp_path):
+    """Seeded random trajectories through scenes with cylinder, box, sphere and mesh obstacles,
+    two of one name and one named like the cup (one object queried twice): the same reports."""
+    import trimesh
+
+    path = tmp_path / "wedge.obj"
+    trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
+    tilt = np.array([0.3, 0.0, 0.0, np.sqrt(1 - 0.09)])
+    sugar = tasks.nominal_scene("sugar")
+    scenes = [
+        (sugar.with_obstacles(tasks.obstacle("jar", (0.30, -0.05)),
+                              tasks.obstacle("canister", (0.22, 0.02))), "spoon"),
+        (sugar.with_obstacles(
+            Obstacle("box", Pose([0.26, -0.05, 0.30], tilt), {"extents": [0.06, 0.04, 0.1]}, "cup"),
+            Obstacle("sphere", Pose([0.22, 0.05, 0.35]), {"radius": 0.03}, "ball"),
+            Obstacle("sphere", Pose([0.15, -0.15, 0.40]), {"radius": 0.04}, "ball"),
+            Obstacle("mesh", Pose([0.30, 0.0, 0.28], tilt), {"file": str(path), "scale": 1.0},
+                     "wedge")), "spoon"),
+        (tasks.nominal_scene("cleaning").with_obstacles(tasks.obstacle("bowl", (0.22, -0.05))),
+         "towel")]
+    rng = np.random.default_rng(7)
+    contacted = set()
+    for sc, tool in scenes:
+        with sim.World(sc, tool) as w:
+            for _ in range(3):
+                t, q = random_trajectory(rng)
+                ref = ev._contact_report_exhaustive(w, t, q)
+                assert_same_report(ev.contact_report(w, t, q), ref)
+                contacted |= set(ref.contacts)
+    assert {"table", "self"} <= contacted and len(contacted) >= 4, contacted
+
+
+def test_axis_reach_bounds_how_far_robot_points_move():
+    """Between random configuration pairs no point of a link's shapes moves farther than
+    axis_reach @ |dq| (in the world), nor, for a self pair, relative to the other link; half
+    that bound is exceeded (the bound is not loose by a factor of two everywhere)."""
+    rng = np.random.default_rng(3)
+    tool = robot.get_tool("spoon")
+    shapes = robot.link_shapes(tool)
+    frame_of = {"head": "torso", "LArm": "torso"}
+
+    def surface(shape):
+        """Points on a shape's surface, its link frame (S, 3)."""
+        u = rng.normal(size=(64, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        if isinstance(shape, robot.Sphere):
+            return shape.center + shape.radius * u
+        if isinstance(shape, robot.Capsule):
+            s = rng.uniform(0, 1, (64, 1))
+            return shape.a + s * (shape.b - shape.a) + shape.radius * u
+        if isinstance(shape, robot.Box):
+            signs = rng.choice([-1.0, 1.0], size=(64, 3))
+            return (signs * shape.half_extents) @ shape.rotation.T + shape.center
+        return shape.vertices
+
+    points = {link: np.vstack([surface(s) for s in shapes[link]]) for link in robot.MOVING_LINKS}
+    reach = robot.axis_reach(tool)
+    qa = rng.uniform(robot.LOWER, robot.UPPER, size=(300, 6))
+    qb = np.clip(qa + rng.normal(0, 0.3, size=qa.shape), robot.LOWER, robot.UPPER)
+    Fa, Fb = robot.fk(qa, tool).frames, robot.fk(qb, tool).frames
+    index = robot.LINK_NAMES.index
+
+    def placed(F, link, frame=None):
+        """Link points (N, S, 3) in the world or in ``frame``'s link frame."""
+        T = F[:, index(frame_of.get(link, link))]
+        P = np.einsum("nij,sj->nsi", T[:, :3, :3], points[link]) + T[:, None, :3, 3]
+        if frame is None:
+            return P
+        G = F[:, index(frame)]
+        return np.einsum("nji,nsj->nsi", G[:, :3, :3], P - G[:, None, :3, 3])
+
+    dq = np.abs(qb - qa)
+    tight = 0.0
+    for link in robot.MOVING_LINKS:
+        moved = np.linalg.norm(placed(Fb, link) - placed(Fa, link), axis=2).max(axis=1)
+        bound = dq @ reach[link]
+        assert np.all(moved <= bound + 1e-12), link
+        tight = max(tight, float(np.max(moved / bound)))
+    assert tight > 0.5
+    with sim.World(tasks.nominal_scene("sugar")) as w:
+        for qk in ev._Queries(w).queries[-len(robot.SELF_PAIRS):]:
+            if qk.frame == "world":
+                continue
+            moved = np.linalg.norm(placed(Fb, qk.names[0], qk.frame)
+                                   - placed(Fa, qk.names[0], qk.frame), axis=2).max(axis=1)
+            assert np.all(moved <= dq @ qk.reach + 1e-12), (qk.names, qk.frame)
+
+
+def test_cover_bounds_never_exceed_pybullet_distances(tmp_path):
+    """Where a cover bound is non-negative it is below the raw distance PyBullet reports (random
+    configurations near the table, the vessels and obstacles), and the tool's tight cover holds
+    every point of the spoon's shapes."""
+    import trimesh
+
+    path = tmp_path / "wedge.obj"
+    trimesh.creation.cylinder(radius=0.05, height=0.12, sections=7).export(path)
+    scene = tasks.nominal_scene("sugar").with_obstacles(
+        tasks.obstacle("jar", (0.30, -0.05)),
+        Obstacle("mesh", Pose([0.22, 0.05, 0.30]), {"file": str(path), "scale": 1.0}, "wedge"))
+    rng = np.random.default_rng(11)
+    Q = np.clip(robot.REST_Q + rng.normal(0, 0.8, size=(400, 6)), robot.LOWER, robot.UPPER)
+    checked = 0
+    with sim.World(scene) as w:
+        queries = ev._Queries(w)
+        bound = ev._cover_bounds(queries, Q, 0.05)
+        for i, q in enumerate(Q):
+            w.set_q(q)
+            for k in np.flatnonzero((bound[:, i] >= 0) & (bound[:, i] < 0.05)):
+                raw = queries.query(k, 0.1)[1]
+                assert bound[k, i] <= raw, (queries.queries[k].label, bound[k, i], raw)
+                checked += 1
+    assert checked > 500
+    centres, radii = ev._tool_cover(robot.TOOLS["spoon"])
+    for shape in robot.TOOLS["spoon"].shapes:
+        if isinstance(shape, robot.Hull):
+            v = shape.vertices
+            w_ = rng.dirichlet(np.ones(len(v)) * 0.05, size=2000)
+            pts = np.vstack([v, w_ @ v])
+        else:
+            u = rng.uniform(-1, 1, size=(2000, 3))
+            pts = (u * shape.half_extents) @ shape.rotation.T + shape.center
+        gap = np.linalg.norm(pts[:, None] - centres[None], axis=2) - radii
+        assert np.all(gap.min(axis=1) <= 1e-12), shape
+
+
 # --- the scoop ---------------------------------------------------------------------------------
 
 def test_scoop_fills_the_spoon_when_it_leaves_the_sugar_opening_upward(scoop_poses):

@@ -21,7 +21,9 @@ its kinematic constraints."  Here the real robot is the PyBullet world of :mod:`
     *inside* of the bowl *under the sugar's surface* while it scoops (the paper forbids contact with
     the bowl; a spoon pushed through the sugar to the bowl's floor scrapes it), down to
     :data:`SCRAPE_DEPTH`.  The minimum clearance is the smallest signed distance, capped at
-    :data:`CLEARANCE_CAP` (the sign says contact; an allowed scrape counts as 0).
+    :data:`CLEARANCE_CAP` (the sign says contact; an allowed scrape counts as 0).  The queries
+    whose answers provably cannot change the result are skipped (lower bounds of their
+    distances show it); the result is that of making every query.
 :func:`feasibility`
     the criterion that does not depend on the planner being judged (see its docstring).
 
@@ -63,7 +65,8 @@ from dgmp.learning import model as model_mod
 from dgmp.planning.baselines import RRTConnectOptions, plan_rrt_connect
 from dgmp.problem import PlanningProblem
 from dgmp.world import robot, tasks
-from dgmp.world.collision import Checker
+from dgmp.world.collision import (Checker, Primitive, _bounding, _chair_primitive,
+                                  _obstacle_primitive, _table_primitives, _tool_cache)
 from dgmp.world.scene import BOWL, Scene
 
 __all__ = [
@@ -180,22 +183,101 @@ def _bowl_inner_distance(r: float, z: float) -> float:
     return best
 
 
+@dataclass(frozen=True)
+class _Query:
+    """One counted PyBullet query of :class:`_Queries` and what bounds its distance.
+
+    Attributes
+    ----------
+    label : str
+        The object it concerns (``"self"`` for a self pair).
+    body : int
+        PyBullet body id of the object (the robot for a self pair).
+    links : set of int or None
+        The robot's counted PyBullet link indices (None for a self pair).
+    pair : tuple of int or None
+        A self pair's two PyBullet link indices (``linkIndexA``, ``linkIndexB``).
+    names : tuple of str
+        The counted robot links (:data:`dgmp.world.robot.LINK_NAMES`).
+    prims : list of dgmp.world.collision.Primitive
+        The exact shape of what they are checked against, in ``frame`` coordinates.
+    frame : str
+        ``"world"``, or the robot link of a self pair's other link (``"torso"``, ``"RBicep"``).
+    reach : ndarray, shape (6,)
+        How far the counted links can move relative to ``frame`` per radian of each joint,
+        metres (:func:`dgmp.world.robot.axis_reach`).
+    """
+
+    label: str
+    body: int
+    links: set | None
+    pair: tuple | None
+    names: tuple
+    prims: list
+    frame: str
+    reach: np.ndarray
+
+
+def _frame(link: str) -> str:
+    """The frame of a robot link's shapes (:func:`dgmp.world.robot.link_shapes`)."""
+    return "world" if link == "base_link" else "torso" if link in robot.FIXED_TO_TORSO else link
+
+
+def _joints_moving(frame: str) -> list[int]:
+    """The joints that move a robot link's frame (none for ``"world"``)."""
+    parent, _, joint, _ = robot.frame_chain()
+    i = robot.LINK_NAMES.index(frame) if frame in robot.LINK_NAMES else -1
+    out = []
+    while i >= 0:
+        if joint[i] >= 0:
+            out.append(int(joint[i]))
+        i = parent[i]
+    return out
+
+
 class _Queries:
-    """The counted PyBullet queries of a world, labelled by the object they concern."""
+    """The counted PyBullet queries of a world, labelled by the object they concern.
+
+    ``queries`` (:class:`_Query`) lists them in the order they are made: the table, floor,
+    chair, bowl, cup and obstacles (each counting the links of
+    :func:`dgmp.world.robot.env_links`), then the self pairs of
+    :data:`dgmp.world.robot.SELF_PAIRS` (label ``"self"``).
+    """
 
     def __init__(self, world):
+        import pybullet as pb
+
         self.world = world
         li = world.link_index
         env = robot.env_links(world.tool)
-        names = [ob.name for ob in world.scene.obstacles]
+        reach = robot.axis_reach(world.tool)
+        scene = world.scene
+        names = [ob.name for ob in scene.obstacles]
         labels = [n if names.count(n) == 1 else f"{n}[{i}]" for i, n in enumerate(names)]
-        bodies = [("table", world.table, env["table"]), ("floor", world.floor, env["other"]),
-                  ("chair", world.chair, env["other"])]
-        bodies += [(name, getattr(world, name), env["other"]) for name in ("bowl", "cup")
-                   if getattr(world, name) is not None]
-        bodies += [(lab, b, env["other"]) for lab, b in zip(labels, world.obstacles)]
-        self.env = [(lab, body, {li[l] for l in links}) for lab, body, links in bodies]
-        self.self_pairs = [(li[a], li[b]) for a, b in robot.SELF_PAIRS]
+        chair = pb.getBasePositionAndOrientation(world.chair, physicsClientId=world.client)
+        vessels = {v.name: Primitive("revolved", "world", v.name, engine="reference",
+                                     origin=pose.position, rot=pose.rotation, profile=v.profile)
+                   for v, pose in scene.vessels()}
+        bodies = [("table", world.table, env["table"], _table_primitives(scene.table)),
+                  ("floor", world.floor, env["other"],
+                   [Primitive("halfspace", "world", "floor", z=0.0)]),
+                  ("chair", world.chair, env["other"],
+                   [_chair_primitive(np.array(chair[0]), np.array(chair[1]))])]
+        bodies += [(name, getattr(world, name), env["other"], [vessels[name]])
+                   for name in ("bowl", "cup") if getattr(world, name) is not None]
+        for lab, body, ob in zip(labels, world.obstacles, scene.obstacles):
+            grown = robot.BULLET_HULL_MARGIN if ob.shape == "mesh" else 0.0  # PyBullet's margin
+            bodies.append((lab, body, env["other"], [_obstacle_primitive(ob, grown)]))
+        self.queries = [_Query(lab, body, {li[l] for l in links}, None, tuple(links), prims,
+                               "world", np.max([reach[l] for l in links], axis=0))
+                        for lab, body, links, prims in bodies]
+        shapes = robot.link_shapes(world.tool)
+        for a, b in robot.SELF_PAIRS:
+            frame = _frame(b)
+            relative = np.where(np.isin(np.arange(6), _joints_moving(frame)), 0.0, reach[a])
+            self.queries.append(_Query("self", world.robot, None, (li[a], li[b]), (a,),
+                                       [Primitive.from_shape(s, frame, b) for s in shapes[b]],
+                                       frame, relative))
         self.tool_link = li["tool"]
         bowl = world.scene.landmarks.get("bowl")
         self.bowl2world = None if bowl is None else (bowl.rotation, bowl.position)
@@ -212,27 +294,160 @@ class _Queries:
         return (p[2] < SUGAR_BED_HEIGHT
                 and _bowl_inner_distance(float(np.hypot(p[0], p[1])), float(p[2])) < 1e-3)
 
-    def distances(self, cap: float) -> dict:
-        """Smallest counted signed distance per object at the current state (objects within cap)."""
+    def query(self, k: int, cap: float) -> tuple[float, float]:
+        """Query k's smallest counted signed distance at the current state, metres: as counted
+        (an allowed scrape is 0) and raw; both inf when nothing counted is within ``cap``."""
         import pybullet as pb
 
-        c, rob = self.world.client, self.world.robot
+        qk, c, rob = self.queries[k], self.world.client, self.world.robot
+        if qk.pair is None:
+            points = pb.getClosestPoints(rob, qk.body, cap, physicsClientId=c)
+        else:
+            points = pb.getClosestPoints(rob, rob, cap, linkIndexA=qk.pair[0],
+                                         linkIndexB=qk.pair[1], physicsClientId=c)
+        counted = raw = np.inf
+        for pt in points:
+            if qk.links is not None and pt[3] not in qk.links:
+                continue
+            d = pt[8]
+            raw = min(raw, d)
+            if d < 0 and self.allowed(qk.label, pt[3], pt[6], d):
+                d = 0.0
+            counted = min(counted, d)
+        return counted, raw
+
+    def distances(self, cap: float) -> dict:
+        """Smallest counted signed distance per object at the current state (objects within cap)."""
         out = {}
-        for label, body, links in self.env:
-            for pt in pb.getClosestPoints(rob, body, cap, physicsClientId=c):
-                if pt[3] not in links:
-                    continue
-                d = pt[8]
-                if d < 0 and self.allowed(label, pt[3], pt[6], d):
-                    d = 0.0
-                if d < out.get(label, np.inf):
-                    out[label] = d
-        for a, b in self.self_pairs:
-            for pt in pb.getClosestPoints(rob, rob, cap, linkIndexA=a, linkIndexB=b,
-                                          physicsClientId=c):
-                if pt[8] < out.get("self", np.inf):
-                    out["self"] = pt[8]
+        for k, qk in enumerate(self.queries):
+            d = self.query(k, cap)[0]
+            if d < out.get(qk.label, np.inf):
+                out[qk.label] = d
         return out
+
+
+_BOUND_TOL = 1e-3
+"""What the lower bounds of :func:`_contact_report_bounded` give away to PyBullet's numerics,
+metres (its distances differ from the exact ones, and between nearby configurations, by far
+less)."""
+
+
+_TOOL_CELL = 0.006
+"""Grid spacing of the tool's sphere cover in :func:`_cover_bounds`, metres."""
+
+
+@_tool_cache
+def _tool_cover(tool: robot.Tool) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres whose union contains the tool's PyBullet shapes, tool frame.
+
+    Spheres and capsules are covered as by :func:`dgmp.world.robot.covering_spheres`; a box or
+    a hull (the spoon) by the circumscribed spheres of the cells of a :data:`_TOOL_CELL` grid
+    over its bounding box whose sphere reaches it (a lower bound of its signed distance at the
+    centre is below the radius): for the spoon, spheres of radius at most 4.5 mm (the fast
+    checker's 9 mm spheres pass its bowl by up to 11 mm,
+    :func:`dgmp.world.robot.collision_spheres`).
+
+    Returns
+    -------
+    centres : ndarray, shape (S, 3)
+        Metres.
+    radii : ndarray, shape (S,)
+        Metres.
+    """
+    from scipy.spatial import ConvexHull
+
+    parts = []
+    for shape in tool.shapes:
+        if isinstance(shape, (robot.Sphere, robot.Capsule)):
+            parts.append(robot.covering_spheres(shape))
+            continue
+        if isinstance(shape, robot.Hull):
+            corners = shape.vertices
+            planes = ConvexHull(corners).equations                # unit normals, offsets
+            sd = lambda P: np.max(P @ planes[:, :3].T + planes[:, 3], axis=1)
+        else:
+            signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+            corners = (signs * shape.half_extents) @ shape.rotation.T + shape.center
+            sd = Primitive.from_shape(shape, "tool", "tool").sd
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        n = np.maximum(np.ceil((hi - lo) / _TOOL_CELL), 1).astype(int)
+        half = (hi - lo) / n / 2
+        axes = [lo[a] + half[a] * (2 * np.arange(n[a]) + 1) for a in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        radius = float(np.linalg.norm(half))
+        keep = sd(centres) <= radius
+        parts.append((centres[keep], np.full(int(keep.sum()), radius)))
+    out = np.vstack([c for c, _ in parts]), np.concatenate([r for _, r in parts])
+    for a in out:
+        a.setflags(write=False)                           # cached: shared by every caller
+    return out
+
+
+def _cover_bounds(queries: _Queries, Q: np.ndarray, cap: float) -> np.ndarray:
+    """Lower bounds of every query's raw distance at every configuration, from sphere covers.
+
+    The spheres of :func:`dgmp.world.robot.collision_spheres` contain each link's PyBullet
+    shapes, and a query's primitives contain what PyBullet checks them against (the vessel
+    meshes lie inside their exact solids, :func:`dgmp.world.scene.vessel_mesh`), so where the
+    smallest sd(centre) - radius over the counted links' spheres is d >= 0, the shapes do not
+    overlap and are at least d apart.  A link's spheres are evaluated only where their
+    bounding sphere is within ``cap``; against the vessels, whose PyBullet queries (concave
+    meshes) cost the most, the tool's tighter :func:`_tool_cover` then raises the bound where
+    it is still within ``cap``.
+
+    Parameters
+    ----------
+    queries : _Queries
+    Q : ndarray, shape (M, 6)
+        Radians.
+    cap : float
+        Metres.
+
+    Returns
+    -------
+    ndarray, shape (U, M)
+        d - :data:`_BOUND_TOL`, metres (meaningful only where >= 0).
+    """
+    world = queries.world
+    spheres = robot.collision_spheres(world.tool)                 # {link: (centres, radii)}
+    bounding = {link: _bounding(*sph) for link, sph in spheres.items()}
+    tight = _tool_cover(world.tool)                                # against the vessels
+    vessels = [v.name for v, _ in world.scene.vessels()]
+    frames = robot.fk(Q, world.tool).frames                         # link2world (M, 9, 4, 4)
+    index = robot.LINK_NAMES.index
+    placed = {}
+
+    def place(link, frame, cover, points):
+        """Points (S, 3) of a link (its ``cover``) in ``frame`` at every configuration (M, S, 3)."""
+        key = link, frame, cover
+        if key not in placed:
+            T = frames[:, index(_frame(link))]
+            R, p = T[:, :3, :3], T[:, :3, 3]
+            if frame != "world":
+                F = frames[:, index(frame)]
+                R = F[:, :3, :3].transpose(0, 2, 1) @ R
+                p = np.einsum("mji,mj->mi", F[:, :3, :3], p - F[:, :3, 3])
+            P = (R.reshape(-1, 3) @ points.T).reshape(len(Q), 3, -1).transpose(0, 2, 1)
+            placed[key] = P + p[:, None]
+        return placed[key]
+
+    out = np.full((len(queries.queries), len(Q)), np.inf)
+    for k, qk in enumerate(queries.queries):
+        for link in qk.names:
+            mid, rad = bounding[link]
+            covers = [("spheres", *spheres[link])]
+            if link == "tool" and qk.label in vessels:
+                covers.append(("tight", *tight))
+            for prim in qk.prims:
+                bound = prim.bound(place(link, qk.frame, "bounding", mid[None])[:, 0]) - rad
+                for cover, centres, radii in covers:               # finer covers where near
+                    near = np.flatnonzero(bound < cap + _BOUND_TOL)
+                    if not near.size:
+                        break
+                    P = place(link, qk.frame, cover, centres)[near]
+                    bound[near] = np.maximum(bound[near], (prim.bound(P) - radii).min(axis=1))
+                np.minimum(out[k], bound, out=out[k])
+    return out - _BOUND_TOL
 
 
 def contact_report(world, t, q, step: float = CHECK_STEP, cap: float = CLEARANCE_CAP
@@ -242,7 +457,9 @@ def contact_report(world, t, q, step: float = CHECK_STEP, cap: float = CLEARANCE
     The robot is placed (teleported) at every configuration of the trajectory, densified so
     that no joint moves more than ``step`` between checked configurations; the commanded
     trajectory is checked, not the simulated tracking of it (position control follows it to
-    well under a millimetre).
+    well under a millimetre).  Only the queries that could change the report are made
+    (:func:`_contact_report_bounded`); the report is that of making every query at every
+    configuration (``_contact_report_exhaustive``).
 
     Parameters
     ----------
@@ -261,11 +478,23 @@ def contact_report(world, t, q, step: float = CHECK_STEP, cap: float = CLEARANCE
     -------
     ContactReport
     """
+    T, Q = _checked_configurations(t, q, step)
+    return _contact_report_bounded(world, T, Q, cap)
+
+
+def _checked_configurations(t, q, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Validated ``t`` and ``q``, densified: T (M,) seconds, Q (M, 6) radians."""
     t = np.asarray(t, float)
     q = robot.as_batch(q)
     if t.shape != (len(q),):
         raise ValueError(f"t: expected shape ({len(q)},), got {t.shape}")
-    T, Q = _densify(t, q, step)
+    return _densify(t, q, step)
+
+
+def _contact_report_exhaustive(world, t, q, step: float = CHECK_STEP,
+                               cap: float = CLEARANCE_CAP) -> ContactReport:
+    """:func:`contact_report` by every query at every checked configuration (its reference)."""
+    T, Q = _checked_configurations(t, q, step)
     queries = _Queries(world)
     best, nearest, contacts = cap, "", {}
     for ti, qi in zip(T, Q):
@@ -277,6 +506,107 @@ def contact_report(world, t, q, step: float = CHECK_STEP, cap: float = CLEARANCE
                 best, nearest = d, label
     return ContactReport(min_clearance=float(best), collided=bool(contacts), contacts=contacts,
                          nearest=nearest, checked=len(Q))
+
+
+def _replay(queries: _Queries, T: np.ndarray, results: dict, cap: float) -> ContactReport:
+    """The report of the exhaustive loop from the query results it needs.
+
+    Configuration by configuration, the objects' smallest counted distances (query order) set
+    the first contact of each object (signed distance < 0) and the running minimum (strictly
+    smaller values only, so ties go to the first).
+
+    Parameters
+    ----------
+    queries : _Queries
+    T : ndarray, shape (M,)
+        Seconds of the checked configurations.
+    results : dict
+        ``{(k, i): counted distance}`` of query k at configuration i (metres, inf when nothing
+        was within ``cap``).
+    cap : float
+        Metres.
+    """
+    at = {}
+    for k, i in sorted(results, key=lambda ki: (ki[1], ki[0])):
+        at.setdefault(i, []).append(k)
+    best, nearest, contacts = cap, "", {}
+    for i in sorted(at):
+        out = {}
+        for k in at[i]:
+            label, d = queries.queries[k].label, results[k, i]
+            if d < out.get(label, np.inf):
+                out[label] = d
+        for label, d in out.items():
+            if d < 0 and label not in contacts:
+                contacts[label] = float(T[i])
+            if d < best:
+                best, nearest = d, label
+    return ContactReport(min_clearance=float(best), collided=bool(contacts), contacts=contacts,
+                         nearest=nearest, checked=len(T))
+
+
+def _contact_report_bounded(world, T: np.ndarray, Q: np.ndarray, cap: float) -> ContactReport:
+    """:func:`_contact_report_exhaustive` with only the queries its report depends on.
+
+    The report depends on a query k at configuration i only if its counted distance could be
+    negative (a contact) or the smallest of the whole trajectory (the minimum, and the object
+    attaining it first).  Its raw distance (before the scrape rule, which only raises it) is
+    bounded from below by the larger of
+
+    * the cover bound (:func:`_cover_bounds`), and
+    * the motion bound: a raw distance d measured by the same query at configuration j (its
+      cap when nothing was found) less ``reach @ |q_i - q_j|``: no point of the counted links
+      moves farther relative to the object (:func:`dgmp.world.robot.axis_reach`).
+
+    Both are lowered by :data:`_BOUND_TOL` and used only where non-negative (no penetration
+    depth is relied on).  The queries are made lowest bound first, each tightening its own
+    bounds, until every bound left is non-negative and above the smallest distance found (or
+    at least ``cap``): then that is the trajectory's minimum, every query that could attain it
+    or a contact has been made, and :func:`_replay` gives the exhaustive loop's report.  Every
+    query is the exhaustive loop's own call.  An object whose queries are not adjacent (an
+    obstacle named like a fixed object) is queried whole at a configuration, which keeps the
+    order of the objects there.
+
+    Parameters
+    ----------
+    world : dgmp.world.sim.World
+    T : ndarray, shape (M,)
+        Seconds.
+    Q : ndarray, shape (M, 6)
+        The checked configurations, radians.
+    cap : float
+        Metres.
+
+    Returns
+    -------
+    ContactReport
+    """
+    queries = _Queries(world)
+    labels = [qk.label for qk in queries.queries]
+    together = []                       # the queries made with query k at a configuration
+    for k, label in enumerate(labels):
+        same = [j for j, other in enumerate(labels) if other == label]
+        together.append(same if same[-1] - same[0] + 1 != len(same) else [k])
+    reach = np.array([qk.reach for qk in queries.queries])          # (U, 6), metres per radian
+    lower = _cover_bounds(queries, Q, cap)                          # (U, M), metres
+    lower[~(lower >= 0)] = -np.inf
+    results, ceiling, placed = {}, cap, None
+    while True:
+        k, i = np.unravel_index(np.argmin(lower), lower.shape)
+        if lower[k, i] > ceiling or lower[k, i] >= cap:
+            break
+        if placed != i:
+            world.set_q(Q[i])
+            placed = i
+        for j in together[k]:
+            d, raw = queries.query(j, cap)
+            results[j, i] = d
+            ceiling = min(ceiling, d)
+            moved = min(raw, cap) - _BOUND_TOL - np.abs(Q - Q[i]) @ reach[j]
+            lower[j] = np.maximum(lower[j], np.where(moved >= 0, moved, -np.inf))
+            lower[j, i] = np.inf                                    # made
+    world.set_q(Q[-1])                  # where the exhaustive loop leaves the robot
+    return _replay(queries, T, results, cap)
 
 
 # ---------------------------------------------------------------------------

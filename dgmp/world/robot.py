@@ -114,7 +114,7 @@ __all__ = [
     "Sphere", "Capsule", "Box", "Hull", "Tool", "TOOLS", "Kinematics", "BULLET_HULL_MARGIN",
     "fk", "chain_columns", "tool_points", "tool_points_jacobian", "solve_ik",
     "collision_spheres", "covering_spheres", "link_shapes", "write_urdf", "urdf_string", "urdf_meshes",
-    "obj_text", "env_links",
+    "obj_text", "env_links", "axis_reach", "AXIS_REACH_SLACK",
     "MOVING_LINKS", "SELF_PAIRS", "FIXED_TO_TORSO", "SPOON_LENGTH", "TOWEL_RADIUS",
     "SpoonBowl", "SPOON_BOWL", "spoon_bowl_mesh", "spoon_mesh", "spoon_bowl_depth_at",
     "as_batch", "within_limits", "get_tool", "joint_table",
@@ -1280,6 +1280,76 @@ def collision_spheres(tool="spoon", overshoot: float = 1e-3) -> dict[str, tuple[
             continue
         parts = [covering_spheres(s, overshoot) for s in shapes[link]]
         out[link] = (np.vstack([c for c, _ in parts]), np.concatenate([r for _, r in parts]))
+    return out
+
+
+def _support(shape) -> tuple[np.ndarray, float]:
+    """Points (n, 3) and a radius whose dilation contains a shape (its link frame, metres):
+    a capsule's ends, a sphere's centre, a box's corners, a hull's vertices."""
+    if isinstance(shape, Sphere):
+        return shape.center[None, :], shape.radius
+    if isinstance(shape, Capsule):
+        return np.stack([shape.a, shape.b]), shape.radius
+    if isinstance(shape, Box):
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return (signs * shape.half_extents) @ shape.rotation.T + shape.center, 0.0
+    return np.asarray(shape.vertices, float), 0.0
+
+
+AXIS_REACH_SLACK = 1e-3
+"""Added to every bound of :func:`axis_reach`, metres."""
+
+
+def axis_reach(tool="spoon") -> dict[str, np.ndarray]:
+    """How far each link's geometry can be from each joint axis, over all configurations.
+
+    ``reach[L][j]`` bounds the distance of any point of link L's shapes (:func:`link_shapes`)
+    from the axis of joint j, in every configuration (0 when L does not move with joint j).
+    Then between two configurations q and q' no point of L moves more than
+    ``reach[L] @ abs(q' - q)``: along the straight segment a point's speed is at most
+    ``sum_j |dq_j| dist(p, axis_j)``.  Shapes rigid in joint j's link give the exact largest
+    distance from its axis (a distance to a line is convex, so a shape's largest is at its
+    corners or ends, plus its radius); for a joint further up the chain, the next joint's
+    origin's distance from the axis plus the lengths down the chain (triangle inequality).
+    Each bound is raised by :data:`AXIS_REACH_SLACK`.
+
+    Parameters
+    ----------
+    tool : str or Tool
+        The held tool.
+
+    Returns
+    -------
+    dict
+        ``{link: ndarray (6,)}`` for the links of :data:`MOVING_LINKS` (``head`` and ``LArm``
+        move with the torso), metres per radian.
+    """
+    tool = get_tool(tool)
+    shapes = link_shapes(tool)
+    out = {}
+    for link in MOVING_LINKS:
+        supports = [_support(s) for s in shapes[link]]
+        pts = np.vstack([p for p, _ in supports])
+        rad = np.concatenate([np.full(len(p), r) for p, r in supports])
+        i = LINK_NAMES.index("torso" if link in FIXED_TO_TORSO else link)
+        reach = np.zeros(len(JOINT_NAMES))
+        extent = None                             # distance bound from the current joint origin
+        while i >= 0:
+            name, parent, origin, joint, _ = _CHAIN[i]
+            if joint is not None:
+                off_axis = np.delete(pts, _AXIS_INDEX[joint], axis=1)
+                if extent is None:                # shapes rigid in this joint's link
+                    reach[joint] = np.max(np.linalg.norm(off_axis, axis=1) + rad)
+                    extent = float(np.max(np.linalg.norm(pts, axis=1) + rad))
+                else:                             # pts: the origin of the next joint down
+                    reach[joint] = float(np.linalg.norm(off_axis[0])) + extent
+                    extent = float(np.linalg.norm(pts[0])) + extent
+                reach[joint] += AXIS_REACH_SLACK
+                pts, rad = np.zeros((1, 3)), np.zeros(1)
+            rot = tool.mount if name == "tool" else np.eye(3)
+            pts = pts @ rot.T + np.asarray(origin)          # into the parent link's frame
+            i = parent
+        out[link] = reach
     return out
 
 
