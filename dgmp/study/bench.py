@@ -31,7 +31,11 @@ plan
 
 judge
     Seconds per judged plan: the whole judgement (contacts, scoop, the fast grain judge) of each
-    committed validation plan of ``data/sugar/plans`` (``--n``: the first n).
+    committed validation plan of ``data/sugar/plans`` (``--n``: the first n); then the contact
+    check as made beside the exhaustive one (every query at every configuration), and how many
+    of their reports are equal. ``--plans DIR --cases FILE``: the plans an experiment saved in DIR
+    (chapter 6: the ``plans`` folder beside its ``RESULTS.csv``, ``data/cases/sugar.json``)
+    instead.
 
 sweep
     Plans per second and overhead per plan of the executor of ``dgmp experiment`` and ``dgmp
@@ -311,9 +315,31 @@ def bench_sugar(n: int | None = None, seed: int = 0) -> dict:
     return out
 
 
-def bench_judge(n: int | None = None, seed: int = 0) -> dict:
+def _experiment_plans(plans, cases) -> list[dict]:
+    """The plans ``dgmp experiment`` saved in ``plans`` (``<case>-<method>.npz``) with their
+    scenes from the case-set file ``cases``, as :func:`dgmp.judging.sugar.validation_plans`."""
+    from dgmp.planning import load_plan
+    from dgmp.planning import methods as registry
+    from dgmp.world import tasks
+
+    scenes = dict(tasks.read_cases(cases))
+    out = []
+    for path in sorted(Path(plans).glob("*.npz")):
+        case = next((c for c in scenes if path.stem[len(c) + 1:] in registry.NAMES
+                     and path.stem.startswith(c + "-")), None)
+        if case is None:
+            raise ValueError(f"--plans: {path.name} is not a plan of a case of {cases}")
+        z = load_plan(path)
+        out.append({"name": path.stem, "scene": scenes[case], "t": z["t"], "q": z["q"]})
+    return out
+
+
+def bench_judge(n: int | None = None, seed: int = 0, plans=None, cases=None) -> dict:
     """Seconds per judged plan: :func:`dgmp.judging.evaluate.evaluate` (contacts, scoop, the fast grain
-    judge) on the committed validation plans of ``data/sugar/plans``, one after another.
+    judge) on the committed validation plans of ``data/sugar/plans``, one after another; then the
+    contact check alone, as made (:func:`dgmp.judging.evaluate.contact_report`: only the queries its
+    report depends on) beside every query at every configuration (the exhaustive loop), with
+    whether their reports are equal.
 
     Parameters
     ----------
@@ -321,30 +347,53 @@ def bench_judge(n: int | None = None, seed: int = 0) -> dict:
         Judge the first n plans only (default all).
     seed : int
         Seed of the teaspoonful.
+    plans, cases : str or Path, optional
+        Judge the plans an experiment saved in the folder ``plans`` (e.g. the ``plans`` folder
+        beside chapter 6's ``RESULTS.csv``) in the scenes of the case-set file ``cases`` instead.
 
     Returns
     -------
     dict
-        ``plans`` judged, ``median_seconds``, ``max_seconds``, ``total_seconds`` and, per plan,
-        its status and seconds.
+        ``plans`` judged, ``median_seconds``, ``max_seconds``, ``total_seconds``,
+        ``contact_seconds`` and ``contact_exhaustive_seconds`` (totals), ``reports_equal`` (plans
+        whose two contact reports are equal) and, per plan, its status and seconds.
     """
     from dgmp.judging import evaluate, sugar
+    from dgmp.world import sim
 
     if n is not None and n < 1:
         raise ValueError(f"--n: expected a positive number of plans, got {n}")
-    runs = sugar.validation_plans()[:n]
+    if (plans is None) != (cases is None):
+        raise ValueError("--plans and --cases: give both or neither")
+    runs = (sugar.validation_plans() if plans is None else _experiment_plans(plans, cases))[:n]
     if not runs:
-        raise ValueError(f"{sugar.PLAN_DIR}: no validation plans (python -m dgmp.judging.sugar plans)")
+        raise ValueError(f"{plans or sugar.PLAN_DIR}: no plans"
+                         + ("" if plans else " (python -m dgmp.judging.sugar plans)"))
     per_plan = {}
     for run in runs:
         start = time.perf_counter()
         res = evaluate.evaluate(run["scene"], run["t"], run["q"], seed=seed)
         per_plan[run["name"]] = {"status": res["status"], "seconds": time.perf_counter() - start}
+    contact = {"made": 0.0, "exhaustive": 0.0}
+    equal = 0
+    for run in runs:
+        world = sim.World(run["scene"])
+        try:
+            start = time.perf_counter()
+            made = evaluate.contact_report(world, run["t"], run["q"])
+            contact["made"] += time.perf_counter() - start
+            start = time.perf_counter()
+            every = evaluate._contact_report_exhaustive(world, run["t"], run["q"])
+            contact["exhaustive"] += time.perf_counter() - start
+        finally:
+            world.close()
+        equal += made == every
     seconds = [v["seconds"] for v in per_plan.values()]
     return {"benchmark": "judge", "judge": "fast", "plans": len(runs),
             "median_seconds": float(np.median(seconds)), "max_seconds": float(max(seconds)),
-            "total_seconds": float(sum(seconds)), "per_plan": per_plan,
-            "python": platform.python_version()}
+            "total_seconds": float(sum(seconds)), "contact_seconds": contact["made"],
+            "contact_exhaustive_seconds": contact["exhaustive"], "reports_equal": int(equal),
+            "per_plan": per_plan, "python": platform.python_version()}
 
 
 def bench_sweep(n: int | None = None, seed: int = 0) -> dict:
@@ -415,9 +464,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=None, help="problem size (benchmark-specific)")
     parser.add_argument("--samples", type=int, dest="n", help="plan: sample budget (same as --n)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--plans", type=Path, default=None,
+                        help="judge: a folder of plans saved by an experiment (with --cases)")
+    parser.add_argument("--cases", type=Path, default=None,
+                        help="judge: the case-set file of --plans")
     args = parser.parse_args(argv)
+    extra = {}
+    if args.plans is not None or args.cases is not None:
+        if args.name != "judge":
+            parser.error("--plans and --cases: only with the judge benchmark")
+        extra = {"plans": args.plans, "cases": args.cases}
     try:
-        result = BENCHMARKS[args.name](n=args.n, seed=args.seed)
+        result = BENCHMARKS[args.name](n=args.n, seed=args.seed, **extra)
     except ValueError as exc:
         print(f"{parser.prog} {args.name}: error: {exc}", file=sys.stderr)
         return 2

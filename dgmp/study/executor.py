@@ -573,7 +573,7 @@ def open_client(scheduler: str | None = None, workers: int | None = None):
     # compilation's deep stacks that costs the workers most of their time.
     with _single_threaded_workers(), dask.config.set(WORKER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if _has_bokeh() else None)
+                               dashboard_address=":0")      # any free port
     client = Client(cluster)
     client._dgmp_owns_cluster = cluster
     client.register_plugin(_quiet_cancellation_plugin()(), name="dgmp-quiet-cancellation")
@@ -602,12 +602,26 @@ def _has_bokeh() -> bool:
     return importlib.util.find_spec("bokeh") is not None
 
 
-def close_client(client) -> None:
-    """Close a client of :func:`open_client`, and the embedded cluster it started."""
+def close_client(client, quiet: bool = False) -> None:
+    """Close a client of :func:`open_client`, and the embedded cluster it started.
+
+    With ``quiet`` (an interrupted run) Dask's warnings while the cluster closes (a worker still
+    busy with a cancelled task is killed after a few seconds) are not printed: the command says
+    once that it was interrupted.
+    """
+    import logging
+
     cluster = getattr(client, "_dgmp_owns_cluster", None)
-    client.close()
-    if cluster is not None:
-        cluster.close()
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    if quiet:
+        logger.setLevel(logging.ERROR)
+    try:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    finally:
+        logger.setLevel(level)
 
 
 # ---------------------------------------------------------------------------
@@ -816,7 +830,7 @@ def _on_cluster(todo, scenes, bundles, needed, settings, finish, client, schedul
 
     own = client is None
     client = open_client(scheduler, workers) if own else client
-    futures = []
+    futures, stopped = [], False
     try:
         if getattr(client, "dashboard_link", None) and _has_bokeh():
             say(f"{desc}: Dask dashboard at {client.dashboard_link}")
@@ -839,10 +853,11 @@ def _on_cluster(todo, scenes, bundles, needed, settings, finish, client, schedul
                            status=error_status(exc))
             finish(t, row)
     except BaseException:
+        stopped = True
         if not own:                # a cluster of others: stop its work on our tasks
             for f in futures:
                 f.cancel()
         raise                      # an embedded one is closed below, its tasks with it
     finally:
         if own:
-            close_client(client)
+            close_client(client, quiet=stopped)
