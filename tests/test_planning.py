@@ -376,6 +376,34 @@ def test_bench_plan_json(capsys, tmp_path, monkeypatch):
                 assert key in fig
 
 
+def test_bench_judge_reads_an_experiments_plans_and_compares_the_contact_checks(tmp_path, capsys):
+    """bench judge --plans DIR --cases FILE judges the plans an experiment saved (a validation
+    plan saved as <case>-<method>.npz of a one-case file): both contact checks agree; a plan of
+    no case, --plans without --cases, or --plans with another benchmark is refused."""
+    import json
+
+    from dgmp.judging import sugar
+    from dgmp.study import bench
+    from dgmp.world import tasks
+
+    run = sugar.validation_plans()[0]
+    cases = tmp_path / "cases.json"
+    tasks.write_cases(cases, [("c", run["scene"])])
+    (tmp_path / "plans").mkdir()
+    np.savez_compressed(tmp_path / "plans" / "c-mean.npz", t=run["t"], q=run["q"])
+    assert bench.main(["judge", "--plans", str(tmp_path / "plans"), "--cases", str(cases),
+                       "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["plans"] == 1 and result["reports_equal"] == 1
+    assert list(result["per_plan"]) == ["c-mean"]
+    assert bench.main(["judge", "--plans", str(tmp_path / "plans")]) == 2
+    (tmp_path / "plans" / "elsewhere-mean.npz").write_bytes(b"")
+    assert bench.main(["judge", "--plans", str(tmp_path / "plans"), "--cases", str(cases)]) == 2
+    assert "elsewhere-mean.npz" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench.main(["plan", "--plans", str(tmp_path / "plans")])
+
+
 # --- Figure 5 and the chapter-4 figures ----------------------------------------------------
 
 def test_best_cost_curve_known_answer():

@@ -612,16 +612,18 @@ def close_client(client, quiet: bool = False) -> None:
     import logging
 
     cluster = getattr(client, "_dgmp_owns_cluster", None)
-    logger = logging.getLogger("distributed")
-    level = logger.level
+    loggers = [logging.getLogger(name) for name in ("distributed", "distributed.client")]
+    levels = [logger.level for logger in loggers]
     if quiet:
-        logger.setLevel(logging.ERROR)
+        for logger in loggers:
+            logger.setLevel(logging.ERROR)
     try:
         client.close()
         if cluster is not None:
             cluster.close()
     finally:
-        logger.setLevel(level)
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
 
 
 # ---------------------------------------------------------------------------
