@@ -11,8 +11,8 @@ only from the layers before it (``tests/test_layers.py``)::
     dgmp.planning       guide -> mcrrm, repair, baselines, peers, dmp,     chapters 4, 5, 8, 9
                         methods (the registry), pipeline (model + scene -> timed plan)
     dgmp.judging        evaluate (sugar plans), sugar (the grain judges), wiping   chapters 2, 6, 7
-    dgmp.study          experiment, sweep, uncertainty, report, plots, render,  chapters 6, 10,
-                        bench, book, cli                                       results
+    dgmp.study          executor -> experiment, sweep; uncertainty, report,    chapters 6, 10,
+                        plots, render, bench, book, cli                        results
 
 Chapter 1 walks through :mod:`dgmp.world`. Where to read (and edit) the method as the paper
 states it: H is :meth:`dgmp.learning.model.CostMetric.terms`; the guiding path
