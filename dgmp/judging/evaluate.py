@@ -65,8 +65,8 @@ from dgmp.learning import model as model_mod
 from dgmp.planning.baselines import RRTConnectOptions, plan_rrt_connect
 from dgmp.problem import PlanningProblem
 from dgmp.world import robot, tasks
-from dgmp.world.collision import (Checker, Primitive, _bounding, _chair_primitive,
-                                  _obstacle_primitive, _table_primitives, _tool_cache)
+from dgmp.world.collision import (Checker, Primitive, bounding_sphere, chair_primitive,
+                                  obstacle_primitive, table_primitives, tool_cache)
 from dgmp.world.scene import BOWL, Scene
 
 __all__ = [
@@ -258,16 +258,16 @@ class _Queries:
         vessels = {v.name: Primitive("revolved", "world", v.name, engine="reference",
                                      origin=pose.position, rot=pose.rotation, profile=v.profile)
                    for v, pose in scene.vessels()}
-        bodies = [("table", world.table, env["table"], _table_primitives(scene.table)),
+        bodies = [("table", world.table, env["table"], table_primitives(scene.table)),
                   ("floor", world.floor, env["other"],
                    [Primitive("halfspace", "world", "floor", z=0.0)]),
                   ("chair", world.chair, env["other"],
-                   [_chair_primitive(np.array(chair[0]), np.array(chair[1]))])]
+                   [chair_primitive(np.array(chair[0]), np.array(chair[1]))])]
         bodies += [(name, getattr(world, name), env["other"], [vessels[name]])
                    for name in ("bowl", "cup") if getattr(world, name) is not None]
         for lab, body, ob in zip(labels, world.obstacles, scene.obstacles):
             grown = robot.BULLET_HULL_MARGIN if ob.shape == "mesh" else 0.0  # PyBullet's margin
-            bodies.append((lab, body, env["other"], [_obstacle_primitive(ob, grown)]))
+            bodies.append((lab, body, env["other"], [obstacle_primitive(ob, grown)]))
         self.queries = [_Query(lab, body, {li[l] for l in links}, None, tuple(links), prims,
                                "world", np.max([reach[l] for l in links], axis=0))
                         for lab, body, links, prims in bodies]
@@ -336,7 +336,7 @@ _TOOL_CELL = 0.006
 """Grid spacing of the tool's sphere cover in :func:`_cover_bounds`, metres."""
 
 
-@_tool_cache
+@tool_cache
 def _tool_cover(tool: robot.Tool) -> tuple[np.ndarray, np.ndarray]:
     """Spheres whose union contains the tool's PyBullet shapes, tool frame.
 
@@ -410,7 +410,7 @@ def _cover_bounds(queries: _Queries, Q: np.ndarray, cap: float) -> np.ndarray:
     """
     world = queries.world
     spheres = robot.collision_spheres(world.tool)                 # {link: (centres, radii)}
-    bounding = {link: _bounding(*sph) for link, sph in spheres.items()}
+    bounding = {link: bounding_sphere(*sph) for link, sph in spheres.items()}
     tight = _tool_cover(world.tool)                                # against the vessels
     vessels = [v.name for v, _ in world.scene.vessels()]
     frames = robot.fk(Q, world.tool).frames                         # link2world (M, 9, 4, 4)

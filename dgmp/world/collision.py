@@ -75,7 +75,8 @@ from dgmp.fast.collide import profile_sd
 from dgmp.world import robot
 from dgmp.world.scene import CHAIR_HALF_EXTENTS, TASK_TOOL, Scene
 
-__all__ = ["Checker", "Primitive", "DistanceGrid"]
+__all__ = ["Checker", "Primitive", "DistanceGrid", "bounding_sphere", "chair_primitive",
+           "obstacle_primitive", "table_primitives", "tool_cache"]
 
 
 # ---------------------------------------------------------------------------
@@ -346,9 +347,9 @@ def _static_primitives(table, chair: tuple | None, with_table: bool = True) -> l
     tuple, or None), world frame."""
     prims = [Primitive("halfspace", "world", "floor", z=0.0)]
     if with_table:
-        prims += _table_primitives(table)
+        prims += table_primitives(table)
     if chair is not None:
-        prims.append(_chair_primitive(np.array(chair[:3]), np.array(chair[3:])))
+        prims.append(chair_primitive(np.array(chair[:3]), np.array(chair[3:])))
     return prims
 
 
@@ -374,7 +375,7 @@ def _torso_grid(step: float) -> DistanceGrid:
     return grid
 
 
-def _tool_cache(fn):
+def tool_cache(fn):
     """``functools.lru_cache`` for a function of a tool and hashable arguments, keyed by the
     tool's name for the tools of :data:`dgmp.world.robot.TOOLS`; any other Tool is computed afresh."""
     cached = functools.lru_cache(maxsize=8)(lambda name, *args: fn(robot.TOOLS[name], *args))
@@ -387,7 +388,7 @@ def _tool_cache(fn):
     return wrapper
 
 
-@_tool_cache
+@tool_cache
 def _hip_spheres(tool: robot.Tool, overshoot: float, hip_samples: int) -> tuple:
     """Cached spheres of the torso, head and left arm (those the tool's arm is checked
     against) at ``hip_samples`` hip angles over the joint's range.
@@ -430,7 +431,7 @@ def _sphere_clearance(centres: np.ndarray, radii: np.ndarray, prims: list, start
     return np.minimum(start, (_min_sd(prims, centres) - radii).min(axis=1))
 
 
-@_tool_cache
+@tool_cache
 def _static_hip_table(tool: robot.Tool, overshoot: float, hip_samples: int, table,
                       chair: tuple | None, engine: str = "fast") -> np.ndarray:
     """Cached clearance (H,) of the spheres of :func:`_hip_spheres` from the floor, the table
@@ -442,12 +443,14 @@ def _static_hip_table(tool: robot.Tool, overshoot: float, hip_samples: int, tabl
     return out
 
 
-def _table_primitives(table) -> list:
+def table_primitives(table) -> list:
+    """The table's boxes (top and legs) as world-frame primitives."""
     return [Primitive("box", "world", "table", center=c, half=h, rot=np.eye(3))
             for c, h in table.boxes()]
 
 
-def _chair_primitive(position: np.ndarray, quaternion: np.ndarray) -> Primitive:
+def chair_primitive(position: np.ndarray, quaternion: np.ndarray) -> Primitive:
+    """The chair at a pose (metres, xyzw quaternion) as a world-frame primitive."""
     from dgmp.world.scene import quat_to_matrix
 
     R = quat_to_matrix(quaternion)
@@ -457,7 +460,7 @@ def _chair_primitive(position: np.ndarray, quaternion: np.ndarray) -> Primitive:
                      half=half, rot=R)
 
 
-@_tool_cache
+@tool_cache
 def _arm_geometry(tool: robot.Tool, overshoot: float) -> dict:
     """Cached robot geometry of a checker: ``spheres`` (:func:`dgmp.world.robot.collision_spheres`),
     the head and left-arm primitives in the torso frame (``bicep_body``), the upper arm's in its
@@ -468,7 +471,7 @@ def _arm_geometry(tool: robot.Tool, overshoot: float) -> dict:
     chunks = {}
     for link in ("RBicep", "RForeArm", "r_wrist", "tool"):
         centers, radii = spheres[link]
-        chunks[link] = [(centers[c], radii[c], *_bounding(centers[c], radii[c]))
+        chunks[link] = [(centers[c], radii[c], *bounding_sphere(centers[c], radii[c]))
                         for c in _split(centers, 0.03)]
     return {"spheres": spheres,
             "bicep_body": [Primitive.from_shape(s, "torso", l) for l in ("head", "LArm")
@@ -488,7 +491,7 @@ def _split(centers: np.ndarray, max_radius: float) -> list[np.ndarray]:
     return [chunk for chunk in np.array_split(np.argsort(s), k) if len(chunk)]
 
 
-def _bounding(centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, float]:
+def bounding_sphere(centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, float]:
     """A sphere containing all given spheres: centre of their box, enclosing radius."""
     mid = 0.5 * ((centers - radii[:, None]).min(axis=0) + (centers + radii[:, None]).max(axis=0))
     return mid, float(np.max(np.linalg.norm(centers - mid, axis=1) + radii))
@@ -602,7 +605,7 @@ class Checker:
                                                 engine=engine, origin=pose.position,
                                                 rot=pose.rotation, profile=vessel.profile))
         for ob in scene.obstacles:
-            self.compact_prims.append(_obstacle_primitive(ob, self.obstacle_pad))
+            self.compact_prims.append(obstacle_primitive(ob, self.obstacle_pad))
 
         # Torso, head and left arm: clearance table over the hip angle.
         # (floor, table and chair cached: _static_hip_table)
@@ -852,7 +855,7 @@ class Checker:
         return best
 
 
-def _obstacle_primitive(ob, pad: float = 0.0) -> Primitive:
+def obstacle_primitive(ob, pad: float = 0.0) -> Primitive:
     """The world-frame primitive of a scene obstacle (convex hull planes for meshes), grown by
     ``pad`` metres."""
     R, c = ob.pose.rotation, ob.pose.position
