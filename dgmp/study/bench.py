@@ -421,8 +421,7 @@ def bench_sweep(n: int | None = None, seed: int = 0) -> dict:
     m = model_mod.learn(ds)
     methods, budget, workers = ("mean", "rrt"), 800, 2
     grid = executor.grid(case_sets, methods, [seed], [budget], feasibility=False)
-    settings = {"judge": "fast", "feasibility_samples": 0,
-                "converge_window": executor.CONVERGE_WINDOW, "engine": "fast"}
+    settings = executor.task_settings(feasibility_samples=0)
     plans = len(grid)
     out = {"benchmark": "sweep", "cases": n, "plans": plans, "workers": workers, "rounds": {}}
 

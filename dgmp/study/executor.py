@@ -62,7 +62,7 @@ from dgmp.world.collision import Checker
 
 __all__ = ["COLUMNS", "METHODS", "CONVERGE_WINDOW", "FEASIBILITY", "SETTING_COLUMNS",
            "SWEEP_COLUMNS", "Task", "case_seed", "run_case", "case_feasibility", "empty_row",
-           "error_status", "results_frame", "grid", "run_task", "folder_header", "check_header",
+           "error_status", "results_frame", "grid", "task_settings", "run_task", "folder_header", "check_header",
            "finished_rows", "merge", "sorted_table", "fingerprint", "execute", "open_client",
            "close_client"]
 
@@ -144,12 +144,14 @@ def _reraise_interruption(exc: BaseException) -> None:
 
 def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000,
              seed: int = 0, judge: str = "fast",
-             feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
              converge_window: int | None = CONVERGE_WINDOW,
              plans_dir=None, demos=None,
              seconds: float | None = None, rrt_via=None, engine: str = "fast",
              options: dict | None = None) -> list[dict]:
     """All methods on one case; exceptions become the rows' status.
+
+    The case's feasibility is a task of its own (:func:`case_feasibility`): ``feasible`` is
+    unknown (None) in these rows.
 
     Parameters
     ----------
@@ -164,9 +166,6 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
         Base seed (see :func:`case_seed`).
     judge : str
         The grain simulation of every execution (:data:`dgmp.judging.evaluate.JUDGES`).
-    feasibility_samples : int
-        Budget of each feasibility search segment (0 skips the check: ``feasible`` is then
-        unknown).
     converge_window : int or None
         Early stop of MC-RRM and PRM (:data:`CONVERGE_WINDOW`).
     plans_dir : str or Path, optional
@@ -195,16 +194,7 @@ def run_case(case_id: str, scene, model, methods=METHODS, samples: int = 100_000
     list of dict
         One row per method, keys :data:`COLUMNS`.
     """
-    feasible = None
-    try:
-        if feasibility_samples:
-            feasible = case_feasibility(case_id, scene, seed, feasibility_samples, engine)
-    except Exception as exc:  # the rows say so; the run goes on
-        rows = [empty_row(case_id, m, None) for m in methods]
-        for r in rows:
-            r["status"] = error_status(exc)
-        return rows
-    rows = [empty_row(case_id, m, feasible) for m in methods]
+    rows = [empty_row(case_id, m, None) for m in methods]
     world = None
     try:
         from dgmp.world import sim
@@ -440,6 +430,39 @@ def grid(case_sets: dict, methods, seeds, budgets=(100_000,), demo_counts=(None,
     return list(tasks.values())
 
 
+def task_settings(judge: str = "fast", feasibility_samples: int = ev.FEASIBILITY_SAMPLES,
+                  converge_window: int | None = CONVERGE_WINDOW, engine: str = "fast",
+                  **more) -> dict:
+    """The settings every task of a run shares (:func:`run_task`), as JSON values.
+
+    Parameters
+    ----------
+    judge : str
+        The grain simulation (:data:`dgmp.judging.evaluate.JUDGES`).
+    feasibility_samples : int
+        Budget of each feasibility search segment (0: no feasibility tasks).
+    converge_window : int or None
+        Early stop of MC-RRM and PRM (0 or None: the whole budget).
+    engine : str
+        ``"fast"`` or ``"reference"``.
+    **more
+        Further settings (``seconds``, ``rrt_via``, ``subset_seed``), JSON values.
+
+    Raises
+    ------
+    ValueError
+        For an unknown judge or engine.
+    """
+    from dgmp import check_engine
+
+    if judge not in ev.JUDGES:
+        raise ValueError(f"judge: expected one of {list(ev.JUDGES)}, got {judge!r}")
+    check_engine(engine)
+    return {"judge": str(judge), "feasibility_samples": int(feasibility_samples),
+            "converge_window": None if not converge_window else int(converge_window),
+            "engine": engine, **more}
+
+
 def run_task(task: Task, scene, bundle, settings: dict) -> dict:
     """Plan and judge one task (a worker's job); the row, keys :data:`SWEEP_COLUMNS`.
 
@@ -451,8 +474,8 @@ def run_task(task: Task, scene, bundle, settings: dict) -> dict:
         The model of the task's (demonstrations, ridge) and the demonstrations it was learned
         from; None for a feasibility task, which needs no model.
     settings : dict
-        ``judge``, ``feasibility_samples``, ``converge_window``, ``engine``; optional
-        ``seconds``, ``rrt_via`` and ``plans_dir`` (:func:`run_case`).
+        Of :func:`task_settings`: ``judge``, ``feasibility_samples``, ``converge_window``,
+        ``engine``; optional ``seconds``, ``rrt_via`` and ``plans_dir`` (:func:`run_case`).
     """
     start = time.perf_counter()
     if task.method == FEASIBILITY:
@@ -467,8 +490,7 @@ def run_task(task: Task, scene, bundle, settings: dict) -> dict:
         options = {} if task.d_max is None else {"d_max": task.d_max}
         (row,) = run_case(
             task.case, scene, model, methods=(task.method,), samples=task.budget or 1,
-            seed=task.seed, judge=settings["judge"], feasibility_samples=0,
-            converge_window=settings["converge_window"], plans_dir=settings.get("plans_dir"),
+            seed=task.seed, judge=settings["judge"], converge_window=settings["converge_window"], plans_dir=settings.get("plans_dir"),
             demos=demos, seconds=settings.get("seconds"), rrt_via=settings.get("rrt_via"),
             engine=settings["engine"], options=options)
     row.update(_settings_of(task))

@@ -39,7 +39,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dgmp import check_engine
 from dgmp.files import atomic_write_text
 from dgmp.judging import evaluate as ev
 from dgmp.learning import model as model_mod
@@ -188,23 +187,21 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
         raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: expected a positive integer, got {samples!r}")
-    if judge not in ev.JUDGES:
-        raise ValueError(f"judge: expected one of {list(ev.JUDGES)}, got {judge!r}")
-    check_engine(engine)
+    settings = executor.task_settings(
+        judge, feasibility_samples, converge_window, engine,
+        seconds=None if seconds is None else float(seconds),
+        rrt_via=None if rrt_via is None else [int(v) for v in rrt_via])
     case_sets = {CASE_SET: cases}
     tasks = executor.grid(case_sets, methods, [int(seed)], [int(samples)],
                           feasibility=bool(feasibility_samples))
-    settings = {"judge": str(judge), "feasibility_samples": int(feasibility_samples),
-                "converge_window": None if not converge_window else int(converge_window),
-                "engine": engine, "seconds": None if seconds is None else float(seconds),
-                "rrt_via": None if rrt_via is None else tuple(int(v) for v in rrt_via)}
     if journal is not None:
         journal = Path(journal)
         if journal.exists() and not resume:
             raise ValueError(f"journal: {journal} exists (an interrupted run); pass --resume "
                              f"(resume=True) to continue it, or delete it")
-        header = executor.folder_header(case_sets, _journal_settings(settings, methods, samples,
-                                                                     seed, demos),
+        grid = {"methods": list(methods), "samples": int(samples), "seed": int(seed),
+                "demos": None if demos is None else len(demos)}
+        header = executor.folder_header(case_sets, {**settings, **grid},
                                         {"model": _model_digest(model)})
         executor.check_header(journal, header, name="journal", remedy="delete it")
     if plans_dir is not None:
@@ -219,13 +216,6 @@ def run(cases, model, methods=METHODS, samples: int = 100_000, seed: int = 0, jo
 
 CASE_SET = "cases"
 """The case-set name of an experiment's tasks (it runs one set)."""
-
-
-def _journal_settings(settings: dict, methods, samples, seed, demos) -> dict:
-    """What a journal's rows depend on (JSON values): the run's settings and its grid."""
-    return {**settings, "rrt_via": None if settings["rrt_via"] is None else list(settings["rrt_via"]),
-            "methods": list(methods), "samples": int(samples), "seed": int(seed),
-            "demos": None if demos is None else len(demos)}
 
 
 def _model_digest(model) -> str:
@@ -287,19 +277,16 @@ def read_journal(path) -> tuple[dict, dict[str, list[dict]]]:
     settings = header["settings"]
     if "methods" not in settings:
         raise ValueError(f"{path}: a sweep's folder, not a journal of dgmp experiment")
-    methods = settings["methods"]
-    rows = list(executor.finished_rows(path).values())
-    feasible = {r["case"] for r in rows if r["method"] == executor.FEASIBILITY}
     by_case: dict[str, dict[str, dict]] = {}
-    for r in rows:
-        if r["method"] != executor.FEASIBILITY:
-            by_case.setdefault(r["case"], {})[r["method"]] = r
+    for r in executor.finished_rows(path).values():
+        by_case.setdefault(r["case"], {})[r["method"]] = r
+    wanted = settings["methods"] + ([executor.FEASIBILITY] if settings["feasibility_samples"]
+                                    else [])
     cases = {}
     for cid in header["cases"].get(CASE_SET, {}):
         got = by_case.get(cid, {})
-        if all(m in got for m in methods) and (cid in feasible
-                                               or not settings["feasibility_samples"]):
-            frame = executor.merge([r for r in rows if r["case"] == cid])
+        if all(m in got for m in wanted):
+            frame = executor.merge([got[m] for m in wanted])
             cases[cid] = frame[list(COLUMNS)].to_dict("records")
     return header, cases
 

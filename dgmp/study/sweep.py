@@ -132,15 +132,12 @@ def sweep(case_sets: dict, demos, methods, seeds, out, budgets=(100_000,), demo_
     KeyboardInterrupt
         When interrupted: running tasks are cancelled; finished rows stay in ``out``.
     """
-    from dgmp import check_engine
-
     def say(text):
         if log is not None:
             print(text, file=log, flush=True)
 
-    if judge not in ev.JUDGES:
-        raise ValueError(f"judge: expected one of {list(ev.JUDGES)}, got {judge!r}")
-    check_engine(engine)
+    settings = executor.task_settings(judge, feasibility_samples, converge_window, engine,
+                                      subset_seed=int(subset_seed))
     demos = list(demos)
     if not demos:
         raise ValueError("demos: expected at least one demonstration")
@@ -149,9 +146,6 @@ def sweep(case_sets: dict, demos, methods, seeds, out, budgets=(100_000,), demo_
     for k in {t.demos for t in tasks if t.demos is not None}:
         if k > len(demos):
             raise ValueError(f"demo_counts: {k} demonstrations asked for, {len(demos)} given")
-    settings = {"judge": judge, "feasibility_samples": int(feasibility_samples),
-                "converge_window": None if not converge_window else int(converge_window),
-                "engine": engine, "subset_seed": int(subset_seed)}
     out = Path(out)
     fingerprint = executor.fingerprint([[d.name, np.round(np.asarray(d.q), 9).tolist()]
                                          for d in demos])
